@@ -12,6 +12,7 @@ from rail_ocp.scenario import Route
 
 __all__ = ["PROFILES", "Reference", "ReferenceSettings"]
 
+_END_CELLS = 4
 PROFILES = ("auto", "exponential", "step", "ramp", "speed_limits")
 
 
@@ -120,11 +121,22 @@ class Reference:
             # target (a cap by min() would bring the kinks back and stall CVODES), so the
             # target must keep a margin below the limit: limit_fraction <= 0.99.
             prof = self.profile
+            # The nodes are extended by a few cells beyond both ends, so that the clamp's
+            # kink lies away from the train. Behind the start they mirror the start curve:
+            # the spline's slope is zero where the train stands at rest (a kink there
+            # stalls Ipopt, and a constant extension rings to negative speeds), and a
+            # train that rolls back is asked to go forward. Beyond the finish they hold
+            # the final speed.
+            k, g = _END_CELLS, prof.grid_m
+            ahead = g * np.arange(1, k + 1)
+            self._nodes_m = np.concatenate(
+                [prof.positions_m[0] - ahead[::-1], prof.positions_m, prof.positions_m[-1] + ahead]
+            )
             self._smooth = ca.interpolant(
                 "reference_profile",
                 "bspline",
-                [prof.positions_m],
-                prof.speeds_mps,
+                [self._nodes_m],
+                np.concatenate([prof.speeds_mps[k:0:-1], prof.speeds_mps, np.full(k, prof.speeds_mps[-1])]),
                 {"linear_solver": "csparse"},
             )
         else:
@@ -159,14 +171,14 @@ class Reference:
     def speed_expr(self, t: ca.SX, front_m: ca.SX) -> ca.SX:
         """Reference speed at time ``t`` with the train's front at chainage ``front_m``."""
         if self.profile is not None:
-            lo, hi = self.profile.positions_m[0], self.profile.positions_m[-1]
+            lo, hi = self._nodes_m[0], self._nodes_m[-1]
             return self._smooth(ca.fmin(ca.fmax(front_m, lo), hi))
         return self.expressions(t)[0]
 
     def speed_along(self, t_s: np.ndarray, front_m: np.ndarray) -> np.ndarray:
         """Reference speed along a trajectory (times and front chainages)."""
         if self.profile is not None:
-            lo, hi = self.profile.positions_m[0], self.profile.positions_m[-1]
+            lo, hi = self._nodes_m[0], self._nodes_m[-1]
             s = np.clip(np.asarray(front_m, dtype=float), lo, hi)
             return np.array(self._smooth(s.reshape(1, -1))).ravel()
         return self.speed_at(t_s)

@@ -296,6 +296,24 @@ def test_reference_below_effective_limit(track, length):
     assert ratio.max() > 0.95
 
 
+def test_reference_is_smooth_where_the_train_starts():
+    # The train stands at the profile's start; a kink of the reference there (the clamp of
+    # the position) stalled Ipopt on CH_StGallen_Wil. The reference starts at the creep
+    # speed with zero slope, and is positive and below the limit behind the start too.
+    route = load_route("ttobench:CH_StGallen_Wil")
+    ref = Reference(ReferenceSettings(), route, TRAIN_LENGTHS["40 wagons"])
+    s0, grid = ref.profile.start_m, ref.profile.grid_m
+    v = lambda s: ref.speed_along(np.zeros(np.size(s)), np.atleast_1d(s))  # noqa: E731
+    assert v(s0)[0] == pytest.approx(0.1, abs=1e-9)
+    eps = 1e-4
+    assert abs(v(s0 + eps)[0] - v(s0 - eps)[0]) / (2 * eps) < 1e-3  # no slope at rest
+    behind = s0 - np.linspace(0.0, 5 * grid, 500)
+    assert v(behind).min() >= 0.1 - 1e-9
+    assert v(behind).max() <= 0.9 * route.speed_limits_mps[0][1]
+    # ... while within one cell ahead it has left the creep speed
+    assert v(s0 + grid)[0] == pytest.approx(ref.profile.speeds_mps[1], rel=1e-9)
+
+
 def test_reference_at_the_full_limit_is_refused():
     # The smooth reference overshoots the profile's corners by up to ~0.1 %; at the full
     # limit that would exceed it (by ~5 mm/s on CH_StGallen_Wil), so it is refused.
