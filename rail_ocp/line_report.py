@@ -96,7 +96,12 @@ def run_line(
     settings = FeedbackSettings(gain_V_per_mps=gain_V_per_mps, reference=ReferenceSettings(profile="auto"))
     sol = simulate_feedback(model, settings, settings=IntegratorSettings(dt_s=dt_s))
     done = time.perf_counter()
-    reference = Reference(settings.reference, model.route, model.train.length_m)
+    reference = Reference(
+        settings.reference,
+        model.route,
+        model.train.length_m,
+        brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+    )
     return LineRun(model, sol, reference, built - tic, done - built)
 
 
@@ -900,7 +905,8 @@ def _render(m: dict[str, Any], gains: list[dict[str, Any]], run: LineRun, args: 
         f"{train.brake_max_force_N / 1e3:,.0f} kN (0.5 m/s² for the whole train).",
         f'* **Reference** `"auto"`: {100 * run.reference.settings.limit_fraction:.0f} % of the speed limit over '
         "the train's length (the front obeys a lower limit on reaching it, the rear a higher one only after "
-        "leaving the lower), with 0.3 m/s² acceleration and 0.4 m/s² braking curves "
+        "leaving the lower), with 0.3 m/s² acceleration and braking curves at 0.4 m/s², or at 80 % of "
+        "what the brakes give net of gravity on the mean gradient under the train where that is less "
         "(`rail_ocp.speed_profile`, a cubic B-spline through its nodes); its top is "
         f"{ref_top * kmh:.1f} km/h.",
         f"* **Controller**: feedback IS, V = K (v_ref − v) (Eq. 17) with **K = {k:g} V/(m/s)**, clipped to the "
@@ -1066,8 +1072,8 @@ def _render(m: dict[str, Any], gains: list[dict[str, Any]], run: LineRun, args: 
         "* The brakes act on the whole train at once (air-brake propagation is not modelled) and in proportion "
         "to mass.",
         "* The `vehicle` fidelity has one body per vehicle; curving resistance acts, yaw is not simulated.",
-        "* The reference knows the line, not the train: its braking curves assume 0.4 m/s² whatever the "
-        "gradient, and it ignores the locomotive's 120 km/h top speed (not binding here, 90 % of the "
+        "* The reference knows the line and the train's brakes, not its traction: it ignores the "
+        "locomotive's 120 km/h top speed (not binding here, 90 % of the "
         f"{m['max_speed_limit_mps'] * kmh:.0f} km/h limit being {ref_top * kmh:.1f} km/h).",
         "",
     ]

@@ -40,7 +40,8 @@ class ReferenceSettings:
     line_acceleration_mps2
         Bounded acceleration of the ``"speed_limits"`` profile.
     braking_mps2
-        Service braking of the ``"speed_limits"`` approach curves.
+        Service braking of the ``"speed_limits"`` approach curves; for a train with brakes
+        the most they use, less on a descent (see :class:`Reference`).
     tracking
         ``"speed"`` feeds back the speed error (Eq. 17). ``"distance"`` follows the
         distance-time profile, the integral of the speed reference, and adds the position
@@ -87,9 +88,26 @@ class Reference:
         Shape of the reference.
     route
         Gives the speed restriction from which the desired speed follows.
+    train_length_m
+        Length of the train (m): the ``"speed_limits"`` profile holds a lower limit until
+        the rear has passed it, and averages the gradient over it.
+    brake_deceleration_mps2
+        Deceleration of the train's full brake force (m/s2),
+        :attr:`rail_ocp.scenario.Train.brake_deceleration_mps2`. Given, the braking curves
+        of the ``"speed_limits"`` profile brake at the rate the brakes give on the gradient
+        under the train, at most ``braking_mps2``
+        (:attr:`rail_ocp.speed_profile.SpeedProfileSettings.brake_deceleration_mps2`);
+        ``None`` brakes at ``braking_mps2`` everywhere.
     """
 
-    def __init__(self, settings: ReferenceSettings, route: Route, train_length_m: float = 0.0) -> None:
+    def __init__(
+        self,
+        settings: ReferenceSettings,
+        route: Route,
+        train_length_m: float = 0.0,
+        *,
+        brake_deceleration_mps2: float | None = None,
+    ) -> None:
         if settings.profile == "auto":
             settings = replace(
                 settings, profile="exponential" if len(route.speed_limits_mps) == 1 else "speed_limits"
@@ -112,6 +130,7 @@ class Reference:
                     braking_mps2=settings.braking_mps2,
                     train_length_m=train_length_m,
                     final_speed_mps=1.0,
+                    brake_deceleration_mps2=brake_deceleration_mps2,
                 ),
             )
             self.desired_speed_mps = float(self.profile.speeds_mps.max())

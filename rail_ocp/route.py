@@ -161,6 +161,40 @@ class RouteGeometry:
         """Smoothed curvature evaluated at an array of chainages."""
         return _eval(self.curvature, s_m)
 
+    def mean_gradient_at(self, front_m: np.ndarray, length_m: float) -> np.ndarray:
+        """Mean of the smoothed gradient over ``[front - length, front]``, under a train.
+
+        The gradient is the one :meth:`gradient_expr` gives the model (its sum form, which
+        the lookup table of a long profile interpolates), integrated exactly: the integral
+        of each smoothed jump is its :func:`smoothramp`. The mean over the train's length
+        is the gradient that a train of evenly spread mass feels as a whole.
+
+        Parameters
+        ----------
+        front_m
+            Chainages of the front (m), a sorted 1-D array.
+        length_m
+            Length of the train (m), >= 0; 0 gives the gradient at the front itself.
+
+        Returns
+        -------
+        numpy.ndarray
+            The mean gradient (rise over run) at each front position.
+        """
+        front_m = np.asarray(front_m, dtype=float)
+        grads = self.route.gradients
+        base = grads[0][1]
+        pos = np.array([p for p, _ in grads[1:]], dtype=float)
+        jumps = np.array([v - b for (_, v), (_, b) in zip(grads[1:], grads[:-1], strict=True)])
+        w = self.route.smoothing_length_m
+        if length_m == 0.0:
+            return _profile_values(front_m, base, pos, jumps, np.zeros_like(jumps), w)
+
+        def integral(s: np.ndarray) -> np.ndarray:  # of the gradient, up to a constant
+            return base * s + _profile_values(s, 0.0, pos, np.zeros_like(jumps), jumps, w)
+
+        return (integral(front_m) - integral(front_m - length_m)) / length_m
+
     # ------------------------------------------------------------------ exact geometry
     @cached_property
     def _segment_starts(self) -> np.ndarray:
@@ -247,7 +281,9 @@ def _profile_values(
     cum_mp = np.concatenate([[0.0], np.cumsum(ramps * pos)])
     values = base + cum_j[done] + s * cum_m[done] - cum_mp[done]
     for p, jump, ramp in zip(pos, jumps, ramps, strict=True):
-        lo, hi = np.searchsorted(s, [p - 0.5 * w, p + 0.5 * w], side="left")
+        # [p - w/2, p + w/2] closed: a sample at p + w/2 is not yet counted in `done`
+        lo = np.searchsorted(s, p - 0.5 * w, side="left")
+        hi = np.searchsorted(s, p + 0.5 * w, side="right")
         if lo == hi:
             continue
         x = s[lo:hi] - p

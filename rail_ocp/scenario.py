@@ -132,6 +132,14 @@ class Train:
         return sum(b.mass_kg for b in self.bodies)
 
     @property
+    def brake_deceleration_mps2(self) -> float | None:
+        """Deceleration of the full brake force, ``brake_max_force_N / mass_kg`` (m/s2);
+        ``None`` for a train without brakes."""
+        if self.brake_max_force_N <= 0:
+            return None
+        return self.brake_max_force_N / self.mass_kg
+
+    @property
     def length_m(self) -> float:
         """Distance from the front body to the rear body."""
         offsets = [b.offset_m for b in self.bodies]

@@ -307,7 +307,12 @@ def simulate_feedback(
     feedback = feedback or FeedbackSettings()
     settings = resolved(settings or IntegratorSettings(), model)
     p = model.p0 if p is None else p
-    reference = Reference(feedback.reference, model.route, model.train.length_m)
+    reference = Reference(
+        feedback.reference,
+        model.route,
+        model.train.length_m,
+        brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+    )
     t = ca.SX.sym("t")
     gain = ca.SX.sym("K")
     voltage, brake = feedback_control(model, reference, feedback, t, gain)

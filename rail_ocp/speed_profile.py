@@ -12,13 +12,33 @@ rises, a service-braking curve before a limit drops and before the final stop.
                          v(start) <= v_creep, v(finish) <= v_final },
 
 the largest speed profile that respects the limit, the acceleration ``a`` and the braking
-``b``. ``f`` is ``limit_fraction`` and ``L_eff`` the *effective* limit of a train of length
-``l``: the front obeys a lower limit as soon as it reaches it, the rear obeys a lower limit
-until it has left it, so
+``b(s)``. ``f`` is ``limit_fraction`` and ``L_eff`` the *effective* limit of a train of
+length ``l``: the front obeys a lower limit as soon as it reaches it, the rear obeys a lower
+limit until it has left it, so
 
     L_eff(s) = min { L(x) : s - l - margin <= x <= s + margin }.
 
 A train therefore accelerates after a limit rises only once its rear has passed the change.
+
+Braking on the gradient
+-----------------------
+Without the train's brakes (``brake_deceleration_mps2 = None``) the braking curves use the
+constant service rate ``b = braking_mps2``. A train whose full brake force gives the
+deceleration ``d = F_b,max / M`` on the level gets less on a descent, where gravity pulls
+with ``g sin(theta)``; on -25 permil a 0.5 m/s2 freight train keeps only about 0.25 m/s2,
+and cannot follow a 0.4 m/s2 curve. With ``d`` given, the braking rate depends on the
+position,
+
+    b(s) = min( braking_mps2,  brake_fraction * (d + g sin(theta_mean(s))) ),
+
+where ``theta_mean(s)`` is the slope of the mean gradient under the train, over front
+positions ``[s - l, s]`` (:meth:`rail_ocp.route.RouteGeometry.mean_gradient_at`, the
+smoothed gradient the model sees, for a train of evenly spread mass). ``brake_fraction``
+(0.8) keeps a margin so that the controller need not saturate the brakes to follow the
+curve, and covers the heavier locomotive and the brakes' build-up, which the mean does not
+see; the running resistance, which helps braking, is left out. Where the brakes leave less
+than ``min_braking_mps2`` (0.05 m/s2), or cannot hold the train at all, ``b`` is held at
+that floor and a warning is logged: no reference the train can follow exists there.
 
 Computation
 -----------
@@ -27,11 +47,14 @@ On a uniform grid ``s_0 < ... < s_N`` of front positions, from the start (the re
 length, reached by ``Route.finish_body``), every node ``i`` is capped by ``f`` times the
 minimum of ``L`` over its two adjacent cells ``[s_{i-1} - l - margin, s_{i+1} + margin]``.
 Both ends of a cell are then below ``f * L_eff`` everywhere in the cell, so the linear
-interpolant between two nodes never exceeds the limit either, whatever the grid. The
-constraints ``v_i^2 <= v_{i+1}^2 + 2 b (s_{i+1} - s_i)`` (braking, backwards) and
-``v_i^2 <= v_{i-1}^2 + 2 a (s_i - s_{i-1})`` (acceleration, forwards) are solved exactly in
-closed form, ``v_i^2 = min_{j >= i} (cap_j^2 + 2 b (s_j - s_i))`` by a reversed running
-minimum, and likewise forwards: both passes are vectorised and exact on the nodes.
+interpolant between two nodes never exceeds the limit either, whatever the grid. In terms
+of the kinetic energy per mass ``e = v^2 / 2``, with ``B(s)`` the integral of ``b`` (the
+trapezoidal rule on the grid, ``B_{i+1} - B_i = (b_i + b_{i+1}) (s_{i+1} - s_i) / 2``; for a
+constant ``b`` simply ``b s``), the constraints ``e_i <= e_{i+1} + B_{i+1} - B_i``
+(braking, backwards) and ``e_i <= e_{i-1} + a (s_i - s_{i-1})`` (acceleration, forwards)
+are solved exactly in closed form: ``e_i = min_{j >= i} (e_cap_j + B_j) - B_i`` by a
+reversed running minimum, and likewise forwards. Both passes are vectorised and exact on
+the nodes, and the result never exceeds the cap.
 
 Start at a creep speed
 ----------------------
@@ -41,8 +64,8 @@ of ``ds/dt = v_ref(s)``, whose solution is not unique as the square root is not 
 there, and a controller that follows ``v_ref(s)`` never leaves it. The profile therefore
 starts at a small creep speed (``creep_speed_mps``, 0.1 m/s by default):
 ``v = sqrt(v_creep^2 + 2 a (s - s_0))``, whose slope ``a / v_creep`` is finite. The final
-stop may be at ``v = 0`` (the default): ``v_ref`` then falls as ``sqrt(2 b (s_f - s))``,
-which the train reaches in finite time at constant deceleration.
+stop may be at ``v = 0`` (the default): ``v_ref`` then falls as ``sqrt(2 B(s_f) - 2 B(s))``,
+which the train reaches in finite time at the (positive) deceleration ``b``.
 
 The CasADi expression
 ---------------------
@@ -87,6 +110,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import SettingsError
+from rail_ocp.route import RouteGeometry
 from rail_ocp.scenario import Route
 
 __all__ = ["SpeedProfile", "SpeedProfileSettings", "window_min_limit"]
@@ -119,7 +143,8 @@ class SpeedProfileSettings:
         Bound on the acceleration, ``d(v^2/2)/ds <= a``.
     braking_mps2
         Service braking used for the approach curves to lower limits and to the final
-        stop, ``d(v^2/2)/ds >= -b``.
+        stop, ``d(v^2/2)/ds >= -b``; with ``brake_deceleration_mps2`` the most ``b(s)``
+        may be.
     final_speed_mps
         Speed at the finish.
     margin_m
@@ -136,6 +161,20 @@ class SpeedProfileSettings:
     creep_speed_mps
         Speed at the start, so that ``ds/dt = v_ref(s)`` can leave the start and the slope
         ``dv/ds = a / v`` of the start curve stays finite; 0 starts from rest exactly.
+    brake_deceleration_mps2
+        Deceleration of the train's full brake force on the level, its brake force over
+        its mass (:attr:`rail_ocp.scenario.Train.brake_deceleration_mps2`). ``None``
+        brakes at the constant ``braking_mps2``; otherwise the braking rate is
+        ``b(s) = min(braking_mps2, brake_fraction * (d + g sin(theta_mean(s))))`` with the
+        mean gradient under the train (see the module docstring).
+    brake_fraction
+        Share of the brakes' deceleration (net of gravity) the braking curves may use, in
+        (0, 1]; the rest is a margin so that the controller does not saturate the brakes.
+    min_braking_mps2
+        Floor of ``b(s)`` where the brakes give less (a warning is logged): the braking
+        curves stay finite, but the train cannot follow them there.
+    gravity_mps2
+        Gravitational acceleration ``g`` (:attr:`rail_ocp.scenario.Train.gravity_mps2`).
     """
 
     limit_fraction: float = 0.9
@@ -146,6 +185,10 @@ class SpeedProfileSettings:
     grid_m: float | None = None
     train_length_m: float = 0.0
     creep_speed_mps: float = 0.1
+    brake_deceleration_mps2: float | None = None
+    brake_fraction: float = 0.8
+    min_braking_mps2: float = 0.05
+    gravity_mps2: float = 9.81
 
     def __post_init__(self) -> None:
         _check_number("limit_fraction", self.limit_fraction)
@@ -162,6 +205,16 @@ class SpeedProfileSettings:
             _check_number("grid_m", self.grid_m, positive=True)
         _check_number("train_length_m", self.train_length_m, nonnegative=True)
         _check_number("creep_speed_mps", self.creep_speed_mps, nonnegative=True)
+        if self.brake_deceleration_mps2 is not None:
+            _check_number("brake_deceleration_mps2", self.brake_deceleration_mps2, positive=True)
+        _check_number("brake_fraction", self.brake_fraction, positive=True)
+        if self.brake_fraction > 1.0:
+            raise SettingsError(
+                f"speed profile: brake_fraction must lie in (0, 1] (a share of the brakes), "
+                f"got {self.brake_fraction!r}"
+            )
+        _check_number("min_braking_mps2", self.min_braking_mps2, positive=True)
+        _check_number("gravity_mps2", self.gravity_mps2, positive=True)
 
     def grid_for(self, distance_m: float) -> float:
         """Largest grid spacing used over a distance ``distance_m`` from start to finish."""
@@ -221,6 +274,9 @@ class SpeedProfile:
         The reference speed at the grid nodes.
     targets_mps
         ``limit_fraction`` times the effective limit at each node (lowest over its cells).
+    braking_rates_mps2
+        The braking rate ``b`` at each node: ``braking_mps2`` everywhere, or ``b(s)`` from
+        the brakes and the gradient under the train.
     grid_m
         Actual grid spacing (at most ``settings.grid_m``).
     start_m, finish_m
@@ -277,10 +333,18 @@ class SpeedProfile:
             )
         cap[-1] = min(cap[-1], st.final_speed_mps)
         # Exact solution of the braking (backwards) and acceleration (forwards) bounds on
-        # the nodes, in terms of the kinetic energy per mass e = v^2 / 2.
-        a, b = st.acceleration_mps2, st.braking_mps2
+        # the nodes, in terms of the kinetic energy per mass e = v^2 / 2 and the integral
+        # B of the braking rate.
+        a = st.acceleration_mps2
+        if st.brake_deceleration_mps2 is None:
+            self.braking_rates_mps2 = np.full(s.shape, st.braking_mps2)
+            braked = st.braking_mps2 * s
+        else:
+            self.braking_rates_mps2 = self._braking_rates(s)
+            rates = self.braking_rates_mps2
+            braked = np.concatenate([[0.0], np.cumsum(0.5 * (rates[1:] + rates[:-1]) * np.diff(s))])
         e_cap = 0.5 * cap**2
-        e_brake = np.minimum.accumulate((e_cap + b * s)[::-1])[::-1] - b * s
+        e_brake = np.minimum.accumulate((e_cap + braked)[::-1])[::-1] - braked
         e_ref = np.minimum.accumulate(e_brake - a * s) + a * s
         self.speeds_mps = np.minimum(np.sqrt(np.maximum(2.0 * e_ref, 0.0)), cap)
 
@@ -301,6 +365,37 @@ class SpeedProfile:
         )
 
     # ------------------------------------------------------------------ construction
+    def _braking_rates(self, s: np.ndarray) -> np.ndarray:
+        """The braking rate ``b(s)`` (m/s2) at front positions ``s`` (sorted): the brakes'
+        share net of gravity on the mean gradient under the train, at most
+        ``braking_mps2``, at least ``min_braking_mps2`` (with a warning)."""
+        st = self.settings
+        grad = RouteGeometry(self.route).mean_gradient_at(s, st.train_length_m)
+        gravity = st.gravity_mps2 * grad / np.sqrt(1.0 + grad**2)  # g sin(theta), as in the model
+        available = st.brake_fraction * (st.brake_deceleration_mps2 + gravity)
+        floor = min(st.min_braking_mps2, st.braking_mps2)
+        weak = available < floor
+        if weak.any():
+            worst = int(np.argmin(available))
+            logger.warning(
+                "speed profile of %s: %s at %d of %d nodes (front %.6g to %.6g m; worst %.3g m/s2 at "
+                "%.6g m, mean gradient %.4g under the train); braking curves there at %.3g m/s2, which "
+                "the train cannot follow",
+                self.route.name,
+                "the brakes cannot hold the train"
+                if available[worst] <= 0.0
+                else f"the brakes leave less than {floor:g} m/s2 of deceleration",
+                int(weak.sum()),
+                s.size,
+                float(s[weak][0]),
+                float(s[weak][-1]),
+                float(available[worst]),
+                float(s[worst]),
+                float(grad[worst]),
+                floor,
+            )
+        return np.minimum(np.maximum(available, floor), st.braking_mps2)
+
     def _build_interpolant(self) -> ca.Function:
         """The CasADi function of one scalar that :meth:`speed_expr` embeds as a call."""
         return ca.interpolant(

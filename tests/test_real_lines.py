@@ -222,27 +222,31 @@ def test_descent_brake_force_balances_gravity(descent_runs):
     assert np.abs(sol.tractive_force_N[steady]).max() < 1e-3 * expected.min()
 
 
-def test_descent_brakes_saturate_when_the_braking_curve_is_too_steep(descent_runs):
-    """Approaching the stop, the reference's 0.4 m/s2 braking curve asks for more than the
-    brakes give on -25 permil: 0.5 m/s2 of brakes less 0.245 m/s2 of gravity, plus the
-    resistance, is about 0.27 m/s2. The controller then brakes at the limit, not beyond."""
+def test_descent_braking_curve_within_the_brakes(descent_runs):
+    """Approaching the stop, the reference brakes at the rate the brakes give on -25 permil,
+    by hand 0.8 (0.5 m/s2 - g sin(theta)) = 0.204 m/s2. A constant 0.4 m/s2 asked for more
+    than the 0.27 m/s2 that 0.5 m/s2 of brakes less 0.245 m/s2 of gravity, plus the
+    resistance, give: the controller braked at the limit and fell behind. Now it follows the
+    curve without saturating the brakes."""
     model, runs = descent_runs
     sol = runs["speed_limits"]
     train = model.train
-    net = (train.brake_max_force_N + sum(v.davis_a_N for v in train.vehicles)) / train.mass_kg - 9.81 * 0.025
-    assert net < 0.4
-    late = sol.reference_speed_mps < sol.speed_mps - 1.0
-    assert late.any()
-    assert sol.brake_N[late] == pytest.approx(train.brake_max_force_N, rel=1e-9)
-    assert np.all(np.diff(sol.speed_mps[late]) < 0)
+    assert train.brake_deceleration_mps2 == pytest.approx(0.5)
+    rate = 0.8 * (0.5 - 9.81 * 0.025 / math.sqrt(1 + 0.025**2))
+    ref = Reference(
+        ReferenceSettings(profile="speed_limits"),
+        model.route,
+        train.length_m,
+        brake_deceleration_mps2=train.brake_deceleration_mps2,
+    )
+    np.testing.assert_allclose(ref.profile.braking_rates_mps2, rate, rtol=1e-12)
+    stopping = sol.position_m > 5000.0 - 13.5**2 / (2 * rate)  # the last 447 m
+    assert stopping.sum() > 30
+    assert np.abs(sol.speed_mps[stopping] - sol.reference_speed_mps[stopping]).max() < 0.5
+    assert sol.brake_N.max() < train.brake_max_force_N
+    assert np.all(np.diff(sol.speed_mps[stopping]) < 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug (#4): the speed-limit reference brakes at braking_mps2 = 0.4 m/s2 whatever the gradient; on "
-    "-25 permil the class 232 train's 0.5 m/s2 brakes decelerate it by only ~0.27 m/s2, so it reaches the "
-    "finish at ~7 m/s instead of 1 m/s (it would overrun a stop by ~90 m)",
-)
 def test_descent_stopping_profile_ends_slow(descent_runs):
     """The speed-limit reference brakes to its 1 m/s final speed at the finish."""
     _, runs = descent_runs

@@ -6,12 +6,15 @@ of the window plus every limit that starts inside it.
 
 from __future__ import annotations
 
+import logging
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.scenario import load_route
+from rail_ocp.route import RouteGeometry
+from rail_ocp.scenario import Route, load_route
 from rail_ocp.speed_profile import SpeedProfile, SpeedProfileSettings
 from rail_ocp.ttobench import known_ttobench
 
@@ -226,11 +229,16 @@ body = "front"
 """
 
 
+def _route_file(tmp_path_factory, name, text):
+    """The route of the TOML ``text``, loaded from a file."""
+    path = tmp_path_factory.mktemp("routes") / f"{name}.toml"
+    path.write_text(text)
+    return load_route(path)
+
+
 @pytest.fixture(scope="module")
 def hand_route(tmp_path_factory):
-    path = tmp_path_factory.mktemp("routes") / "drop_and_rise.toml"
-    path.write_text(HAND_ROUTE)
-    return load_route(path)
+    return _route_file(tmp_path_factory, "drop_and_rise", HAND_ROUTE)
 
 
 def test_braking_curve_to_a_lower_limit(hand_route):
@@ -296,6 +304,206 @@ def test_final_speed_and_creep(hand_route):
     assert rest.speed_at(0.0) == 0.0
 
 
+# --------------------------------------------------------------------------- braking on the gradient
+
+HILLS_ROUTE = """
+[route]
+name = "hills"
+smoothing_length_m = 10.0
+
+[[sections]]
+name = "level"
+length_m = 1500.0
+[[sections]]
+name = "descent"
+length_m = 2500.0
+gradient = -0.025
+[[sections]]
+name = "ascent"
+length_m = 1000.0
+gradient = 0.01
+[[sections]]
+name = "level again"
+length_m = 1000.0
+
+[[speed_limits]]
+position_m = 0.0
+speed_mps = 30.0
+[[speed_limits]]
+position_m = 2500.0
+speed_mps = 10.0
+[[speed_limits]]
+position_m = 3200.0
+speed_mps = 30.0
+
+[finish]
+body = "front"
+"""
+G_MPS2 = 9.81
+HILLS_TRAIN_M = 400.0
+FREIGHT_TRAIN_M = 632.14  # class 232 + 40 wagons, vehicle fidelity
+FREIGHT_BRAKES_MPS2 = 0.5  # its [brakes] max_deceleration_mps2
+
+
+def _sin(grad):
+    return grad / np.sqrt(1.0 + grad**2)
+
+
+@pytest.fixture(scope="module")
+def hills(tmp_path_factory):
+    return _route_file(tmp_path_factory, "hills", HILLS_ROUTE)
+
+
+@pytest.fixture(scope="module")
+def descent():
+    """5 km at -25 permil under a 15 m/s limit, to the front's arrival at its end."""
+    return Route(
+        name="descent",
+        length_m=5000.0,
+        gradients=((0.0, -0.025),),
+        curvatures=((0.0, 0.0, 0.0),),
+        speed_limits_mps=((0.0, 15.0),),
+        smoothing_length_m=10.0,
+        finish_body="front",
+    )
+
+
+def _hills_altitude(x):
+    """Altitude of the hills route by hand; its first and last sections are level, so the
+    held ends of np.interp continue the route beyond both ends."""
+    return np.interp(x, [0.0, 1500.0, 4000.0, 5000.0, 6000.0], [0.0, 0.0, -62.5, -52.5, -52.5])
+
+
+def _capped_energy(profile):
+    """Kinetic energy per mass at the nodes' caps: the target, the creep and final speed."""
+    st = profile.settings
+    cap = profile.targets_mps.copy()
+    cap[0] = min(cap[0], st.creep_speed_mps)
+    cap[-1] = min(cap[-1], st.final_speed_mps)
+    return cap, 0.5 * cap**2
+
+
+def _backward_forward(profile):
+    """The braking and acceleration bounds node by node: a backward sweep
+    e_i = min(e_cap_i, e_{i+1} + (b_i + b_{i+1}) (s_{i+1} - s_i) / 2), then a forward one."""
+    st, s, b = profile.settings, profile.positions_m, profile.braking_rates_mps2
+    _, e = _capped_energy(profile)
+    for i in range(s.size - 2, -1, -1):
+        e[i] = min(e[i], e[i + 1] + 0.5 * (b[i] + b[i + 1]) * (s[i + 1] - s[i]))
+    for i in range(1, s.size):
+        e[i] = min(e[i], e[i - 1] + st.acceleration_mps2 * (s[i] - s[i - 1]))
+    return np.sqrt(2.0 * e)
+
+
+def test_variable_braking_rate_equals_backward_integration(hills):
+    d = 0.6  # 0.8 * 0.6 = 0.48 m/s2 on the level, capped at 0.4; 0.284 m/s2 on the descent
+    settings = SpeedProfileSettings(
+        train_length_m=HILLS_TRAIN_M, grid_m=1.0, acceleration_mps2=1.0, brake_deceleration_mps2=d
+    )
+    profile = SpeedProfile(hills, settings)  # at 27 m/s from 765 m
+    s, rates = profile.positions_m, profile.braking_rates_mps2
+    # The rate by hand, from the mean gradient under the train: the altitudes of its ends.
+    grad = (_hills_altitude(s) - _hills_altitude(s - HILLS_TRAIN_M)) / HILLS_TRAIN_M
+    hand = np.clip(0.8 * (d + G_MPS2 * _sin(grad)), 0.05, 0.4)
+    # The 10 m smoothing of a gradient jump J moves the mean by at most J w / (8 l).
+    np.testing.assert_allclose(rates, hand, rtol=0, atol=0.8 * G_MPS2 * 0.035 * 10.0 / (8 * HILLS_TRAIN_M))
+    b_descent = 0.8 * (d + G_MPS2 * _sin(-0.025))
+    on_descent = (s >= 1500.0 + HILLS_TRAIN_M + 5.0) & (s <= 4000.0 - 5.0)
+    np.testing.assert_allclose(rates[on_descent], b_descent, rtol=1e-12)
+    assert np.all(rates[s <= 1500.0 - 5.0] == 0.4)
+    assert np.all(rates[s >= 4000.0 + HILLS_TRAIN_M + 5.0] == 0.4)  # ascent and level: the cap
+    # The closed form equals the node-by-node sweep.
+    np.testing.assert_allclose(profile.speeds_mps, _backward_forward(profile), rtol=1e-12, atol=1e-12)
+    # The curve down to 9 m/s lies on the descent, with the whole train on it. It ends at
+    # the node before 2500 m, whose cell reaches the lower limit (the grid is 1 m).
+    x = np.array([1950.0, 2100.0, 2300.0, 2450.0, 2499.0])
+    exact = np.sqrt(9.0**2 + 2 * b_descent * (2499.0 - x))
+    np.testing.assert_allclose(profile.speed_at(x), exact, rtol=1e-9)
+    # From 27 m/s it needs (27^2 - 9^2) / 2 = 324 m2/s2 of B: 170.0 from 1900 to 2499 m
+    # (the whole train on the descent); 81.0 from 1663 m, where 0.8 (d + g sin) falls below
+    # 0.4 m/s2, to 1900 m (the rate falling linearly to 0.284 m/s2 as the train runs onto
+    # the descent); 65.3 at 0.4 m/s2 from 1500 m to 1663 m; and the last 7.7 at 0.4 m/s2 on
+    # the level before 1500 m: the braking begins at 1480.7 m (at 1689 m at a constant
+    # 0.4 m/s2).
+    begin = 1500.0 - (324.0 - 0.28386 * 599.0 - 0.5 * (0.4 + 0.28386) * 236.85 - 0.4 * 163.15) / 0.4
+    assert begin == pytest.approx(1480.7, abs=0.1)
+    assert profile.speed_at(begin - 2.0) == pytest.approx(27.0)
+    assert profile.speed_at(begin + 2.0) < 27.0 - 0.4 * 1.0 / 27.0
+    # The bounds hold cell by cell, and the reference stays at or below the target.
+    e = 0.5 * profile.speeds_mps**2
+    cell_rates = 0.5 * (rates[1:] + rates[:-1])
+    assert np.all(np.diff(e) / np.diff(s) >= -cell_rates * (1 + 1e-9) - 1e-12)
+    assert np.all(np.diff(e) / np.diff(s) <= settings.acceleration_mps2 * (1 + 1e-9) + 1e-12)
+    assert np.all(profile.speeds_mps <= profile.targets_mps)
+    x = dense(profile)
+    assert np.all(profile.speed_at(x) <= 0.9 * effective_limit(hills, x, HILLS_TRAIN_M) * (1 + REL))
+
+
+@pytest.mark.parametrize("length_m", [0.0, FREIGHT_TRAIN_M])
+def test_descent_reduces_the_braking_rate(descent, length_m):
+    settings = SpeedProfileSettings(train_length_m=length_m, brake_deceleration_mps2=FREIGHT_BRAKES_MPS2)
+    profile = SpeedProfile(descent, settings)
+    b = 0.8 * (FREIGHT_BRAKES_MPS2 + G_MPS2 * _sin(-0.025))  # 0.8 * (0.5 - 0.245) m/s2
+    assert b == pytest.approx(0.2039, abs=1e-4)
+    np.testing.assert_allclose(profile.braking_rates_mps2, b, rtol=1e-12)
+    # The stop from 13.5 m/s takes 447 m, v = sqrt(2 b (s_f - s)), exact on the nodes.
+    s, v = profile.positions_m, profile.speeds_mps
+    stop = s >= 5000.0 - 13.5**2 / (2 * b)
+    assert 5000.0 - s[stop][0] == pytest.approx(447.0, abs=1.0)
+    np.testing.assert_allclose(v[stop] ** 2, 2 * b * (5000.0 - s[stop]), rtol=1e-9, atol=1e-9)
+    # At a constant 0.4 m/s2 the stop took 228 m.
+    level = SpeedProfile(descent, SpeedProfileSettings(train_length_m=length_m))
+    np.testing.assert_array_equal(level.braking_rates_mps2, 0.4)
+    assert level.speed_at(5000.0 - 228.0) == pytest.approx(13.5, rel=1e-3)
+    # (between the nodes: linear interpolation of the square root, to 1e-6)
+    assert profile.speed_at(5000.0 - 228.0) == pytest.approx(np.sqrt(2 * b * 228.0), rel=1e-6)
+
+
+def test_without_brakes_the_profile_is_unchanged(hills):
+    # None: the constant rate exactly as before, e_brake = revcummin(e_cap + b s) - b s.
+    profile = SpeedProfile(hills, SpeedProfileSettings(train_length_m=HILLS_TRAIN_M, grid_m=1.0))
+    st, s = profile.settings, profile.positions_m
+    cap, e_cap = _capped_energy(profile)
+    a, b = st.acceleration_mps2, st.braking_mps2
+    e_brake = np.minimum.accumulate((e_cap + b * s)[::-1])[::-1] - b * s
+    e_ref = np.minimum.accumulate(e_brake - a * s) + a * s
+    old = np.minimum(np.sqrt(np.maximum(2.0 * e_ref, 0.0)), cap)
+    np.testing.assert_array_equal(profile.speeds_mps, old)
+    np.testing.assert_array_equal(profile.braking_rates_mps2, b)
+    # Brakes strong enough everywhere give the same profile, up to the sum's rounding.
+    strong = SpeedProfile(
+        hills, SpeedProfileSettings(train_length_m=HILLS_TRAIN_M, grid_m=1.0, brake_deceleration_mps2=5.0)
+    )
+    np.testing.assert_array_equal(strong.braking_rates_mps2, b)
+    np.testing.assert_allclose(strong.speeds_mps, old, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("brakes_mps2", "message"),
+    [(0.2, "cannot hold the train"), (0.3, "leave less than 0.05 m/s2")],  # 0.8 (d - 0.245) < 0.05
+)
+def test_brakes_too_weak_for_the_descent(descent, caplog, brakes_mps2, message):
+    settings = SpeedProfileSettings(train_length_m=FREIGHT_TRAIN_M, brake_deceleration_mps2=brakes_mps2)
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.speed_profile"):
+        profile = SpeedProfile(descent, settings)
+    assert message in caplog.text
+    np.testing.assert_array_equal(profile.braking_rates_mps2, 0.05)  # the floor
+    assert profile.speed_at(5000.0 - 100.0) == pytest.approx(np.sqrt(2 * 0.05 * 100.0), rel=1e-5)
+
+
+def test_mean_gradient_is_the_models(hills):
+    # The model's smoothed gradient (RouteGeometry.gradient_at), averaged over the train.
+    geometry = RouteGeometry(hills)
+    x = np.sort(np.concatenate([np.linspace(-100.0, 6500.0, 3001), 1500.0 + np.linspace(-6.0, 6.0, 25)]))
+    np.testing.assert_allclose(geometry.mean_gradient_at(x, 0.0), geometry.gradient_at(x), rtol=0, atol=1e-15)
+    fine = np.linspace(-1000.0, 7000.0, 800_001)  # 1 cm
+    grad = geometry.gradient_at(fine)
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (grad[1:] + grad[:-1]) * np.diff(fine))])
+    length = 50.0
+    quadrature = (np.interp(x, fine, integral) - np.interp(x - length, fine, integral)) / length
+    np.testing.assert_allclose(geometry.mean_gradient_at(x, length), quadrature, rtol=0, atol=1e-8)
+
+
 # --------------------------------------------------------------------------- settings
 
 
@@ -314,6 +522,12 @@ def test_final_speed_and_creep(hand_route):
         ({"train_length_m": -5.0}, "train_length_m"),
         ({"creep_speed_mps": -0.1}, "creep_speed_mps"),
         ({"acceleration_mps2": "fast"}, "acceleration_mps2"),
+        ({"brake_deceleration_mps2": 0.0}, "brake_deceleration_mps2"),
+        ({"brake_deceleration_mps2": float("nan")}, "brake_deceleration_mps2"),
+        ({"brake_fraction": 0.0}, "brake_fraction"),
+        ({"brake_fraction": 1.5}, "brake_fraction"),
+        ({"min_braking_mps2": 0.0}, "min_braking_mps2"),
+        ({"gravity_mps2": -9.81}, "gravity_mps2"),
     ],
 )
 def test_settings_are_validated(kwargs, match):
