@@ -246,7 +246,9 @@ def _scales(model: TrainModel, warm: Solution) -> np.ndarray:
     sl = model.slices()
     peak = np.abs(warm.states[: model.nx]).max(axis=1)
     scale = np.maximum(peak, 1e-12)
-    scale[sl["s"]] = max(10.0, float(peak[0]))
+    # Chainage in units of at most 100 m, not of the route: the gradient and curvature
+    # vary over metres, and a route-long unit puts (length / 10 m)^2 into the Hessian.
+    scale[sl["s"]] = min(max(10.0, float(peak[0])), 100.0)
     scale[sl["e"]] = np.maximum(peak[sl["e"]], 1e-3 * max(float(peak[sl["e"]].max(initial=0.0)), 1e-9))
     scale[sl["v"]] = max(float(peak[sl["v"]].max()), 1e-3)
     scale[sl["i"]] = max(float(peak[sl["i"]].max()), 1e-3)
@@ -296,7 +298,12 @@ def solve_inverse(
         if not model.options.yaw
         else TrainModel(model.train, model.route, replace(model.options, yaw=False))
     )
-    ref = Reference(reference, model.route, model.train.length_m)
+    ref = Reference(
+        reference,
+        model.route,
+        model.train.length_m,
+        brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+    )
     if warm_start is None:
         # A warm start on a grid finer than the collocation points, so that interpolating
         # it into them does not itself violate the collocation equations.
