@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/bench_real_line.py [--runs 5] [--out bench/results] [--inverse-timeout 300]
+    python bench/bench_real_line.py [--runs 5] [--out bench/results] [--inverse-timeout 1800]
                                     [--skip-inverse]
 
 What is measured
@@ -25,16 +25,14 @@ one section per copy, no stop between the copies, the finish when the front reac
 end of the last copy. One untimed warm-up, then ``--runs`` rounds with every
 configuration once per round (so that all see the same machine load); medians.
 
-Then the exact inverse, ``solve_inverse(model, collocation=CollocationSettings(
-interval_s=1.0, window_s=200, overlap_s=30))`` (default Ipopt settings and warm start:
-feedback IS at K = 500), once each for the train of 40 loaded wagons at ``point``
-fidelity and for 1 loaded wagon at ``vehicle`` fidelity, each in a subprocess with a
-wall-clock cap (``--inverse-timeout``, 300 s): success or failure, Ipopt status, windows
-and iterations (parsed from the log if the cap is hit), time. Two more cases, not part of
-the brief, tell why those fail: 1 wagon with an Ipopt cap of 1000 iterations instead of
-100 and Ipopt's iteration log on (primal and dual infeasibility), and 20 wagons at
-``point`` fidelity (a train that can start on the line's first gradient, which the
-40-wagon point train cannot).
+Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
+(1 s Radau intervals of degree 3 in 200 s windows overlapping by 30 s; Ipopt with METIS
+ordering, mu_init 1e-3, up to 500 iterations per window; warm start: feedback IS at
+K = 500), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
+1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
+the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
+line (growth with the train), 1 wagon on the line twice and four times over (growth with
+the route), and the 40-wagon ``point`` train (which rolls back on the first gradient).
 
 Writes ``<out>/real_line.json`` and prints a table.
 """
@@ -77,15 +75,14 @@ CONFIGS = {  # name -> (copies of the line, wagons)
     "x1, 10 wagons": (1, 10),
 }
 WORKAROUND = IntegratorSettings(chunk_s=200.0)
-INVERSE_CASES = {  # name -> (wagons, fidelity, IpoptSettings overrides; {}: the defaults)
-    "point, 40 wagons": (40, "point", {}),
-    "vehicle, 1 wagon": (1, "vehicle", {}),
-    # not asked for; they show why the two above fail: more iterations with Ipopt's own
-    # iteration log (inf_pr, inf_du), and a point train light enough to start on the line
-    "vehicle, 1 wagon, max_iter 1000, Ipopt log": (
-        1, "vehicle", {"max_iter": 1000, "options": {"print_level": 5, "print_frequency_iter": 1}},
-    ),
-    "point, 20 wagons": (20, "point", {}),
+INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings overrides; {}: the defaults)
+    "vehicle, 1 wagon": (1, "vehicle", 1, {}),
+    "vehicle, 10 wagons": (10, "vehicle", 1, {}),
+    "vehicle, 40 wagons": (40, "vehicle", 1, {}),
+    "vehicle, 1 wagon, line x2": (1, "vehicle", 2, {}),
+    "vehicle, 1 wagon, line x4": (1, "vehicle", 4, {}),
+    # the 40-wagon point train rolls back on the line's first gradient (reported as such)
+    "point, 40 wagons": (40, "point", 1, {}),
 }  # fmt: skip
 
 
@@ -168,17 +165,19 @@ def inverse_child(case: str) -> None:
     from rail_ocp.inverse import CollocationSettings, InverseError, IpoptSettings, solve_inverse
 
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    wagons, fidelity, overrides = INVERSE_CASES[case]
+    wagons, fidelity, copies, overrides = INVERSE_CASES[case]
     ipopt = IpoptSettings(**overrides)
     t0 = time.perf_counter()
     train = load_consist(TRAIN, wagons=wagons, load="loaded", fidelity=fidelity)
-    model = TrainModel(train, load_route(LINE), ModelOptions(yaw=False))
+    model = TrainModel(train, repeated_route(load_route(LINE), copies), ModelOptions(yaw=False))
     t1 = time.perf_counter()
-    out: dict[str, Any] = {"model_build_s": t1 - t0, "states": model.nx, "ipopt_max_iter": ipopt.max_iter}
+    out: dict[str, Any] = {
+        "model_build_s": t1 - t0,
+        "states": model.nx,
+        "route_length_m": model.route.length_m,
+    }
     try:
-        res = solve_inverse(
-            model, collocation=CollocationSettings(interval_s=1.0, window_s=200, overlap_s=30), ipopt=ipopt
-        )
+        res = solve_inverse(model, collocation=CollocationSettings(), ipopt=ipopt)
     except (InverseError, SimulationError) as exc:  # Ipopt, or the warm start's feedback IS
         out |= {
             "success": False,
@@ -278,7 +277,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=5, help="timed rounds of the feedback configurations")
     parser.add_argument("--out", type=Path, default=HERE / "results", help="directory for the JSON")
-    parser.add_argument("--inverse-timeout", type=float, default=300.0, help="wall-clock cap per inverse [s]")
+    parser.add_argument(
+        "--inverse-timeout", type=float, default=1800.0, help="wall-clock cap per inverse [s]"
+    )
     parser.add_argument("--skip-inverse", action="store_true", help="feedback timings only")
     parser.add_argument("--inverse-child", choices=list(INVERSE_CASES), help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -322,7 +323,8 @@ def main() -> None:
             "gain_V_per_mps": GAIN,
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
             "integrator": "IntegratorSettings() defaults: 1 s output, rtol 1e-6 on full-scale lines",
-            "inverse_collocation": {"interval_s": 1.0, "window_s": 200, "overlap_s": 30},
+            "inverse_collocation": "CollocationSettings() defaults: 1 s intervals, degree 3, 200 s windows overlapping by 30 s",
+            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: METIS ordering, mu_init 1e-3, 500 iterations per window",
             "inverse_timeout_s": args.inverse_timeout,
         },
         "runs": args.runs,

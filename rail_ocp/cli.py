@@ -286,11 +286,16 @@ VoltProfileOpt = Annotated[
 RegOpt = Annotated[float, typer.Option("--regularisation", help="Weight of the voltage-change penalty.")]
 LinsolOpt = Annotated[str, typer.Option("--linear-solver", help="Ipopt linear solver.")]
 TolOpt = Annotated[float, typer.Option("--tol", help="Ipopt tolerance.")]
-IterOpt = Annotated[int, typer.Option("--max-iter", help="Ipopt iteration cap.")]
+IterOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--max-iter", help="Ipopt iteration cap per window (default: 100; 500 on lines of 1 km or more)."
+    ),
+]
 
 
 def _nlp_settings(interval: float | None, degree: int, voltage_profile: str, regularisation: float,
-                  linear_solver: str, tol: float, max_iter: int, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
+                  linear_solver: str, tol: float, max_iter: int | None, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
     from rail_ocp.inverse import CollocationSettings, IpoptSettings
 
     col = CollocationSettings(interval_s=interval, degree=degree, voltage_profile=voltage_profile,
@@ -317,7 +322,7 @@ def inverse(
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",
     tol: TolOpt = 1e-8,
-    max_iter: IterOpt = 100,
+    max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -365,7 +370,7 @@ def compare(
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",
     tol: TolOpt = 1e-8,
-    max_iter: IterOpt = 100,
+    max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
     plot: PlotOpt = False,

@@ -40,6 +40,7 @@ from rail_ocp.reference import Reference, ReferenceSettings
 from rail_ocp.simulate import (
     FeedbackSettings,
     IntegratorSettings,
+    _finish,
     resolved,
     simulate_feedback,
     simulate_voltage_history,
@@ -119,6 +120,7 @@ class CollocationSettings:
             raise SettingsError(f"brake weight must be a number >= 0, got {self.brake_weight}")
 
 
+_MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the planned count
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
 
@@ -133,23 +135,32 @@ class IpoptSettings:
     tol
         Ipopt's convergence tolerance.
     max_iter
-        Iteration cap.
+        Iteration cap (per window); ``None``: 100 on routes shorter than 1 km, 500 on
+        full-scale lines, where a heavy train's window takes 60-140 iterations.
     mumps_scaling
         MUMPS scaling; ``None`` keeps Ipopt's default (77). The default 77 makes MUMPS
         delay pivots and re-factor on this KKT matrix (measured: 13 s instead of 2.6 s on
         the test route), 8 (iterative row/column scaling) does not.
     mumps_pivot_order
-        MUMPS fill-reducing ordering; 2 (AMF) was fastest here, 0 (AMD) 1.9x and
-        4 (PORD) 2.7x slower; ``None`` keeps Ipopt's default (7, automatic).
+        MUMPS fill-reducing ordering; ``None``: 0 (AMD) on routes shorter than 1 km, 5
+        (METIS) on full-scale lines, where it halves the time of an iteration with 40
+        wagons (measured: 1.3 s instead of 2.7 s per iteration of a 200 s window).
+    mu_init, warm_start_init_point
+        Ipopt's initial barrier parameter and whether it starts from the given point as a
+        warm start; ``None``: 1e-6 and yes on routes shorter than 1 km (the feedback warm
+        start is then close to the optimum), 1e-3 and no on full-scale lines (where it is
+        not: 1.8x fewer iterations measured on CH_StGallen_Wil with one wagon).
     options
         Any further Ipopt options, by name.
     """
 
     linear_solver: str = "mumps"
     tol: float = 1e-8
-    max_iter: int = 100
+    max_iter: int | None = None
     mumps_scaling: int | None = 8
-    mumps_pivot_order: int | None = 0
+    mumps_pivot_order: int | None = None
+    mu_init: float | None = None
+    warm_start_init_point: bool | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -160,8 +171,10 @@ class IpoptSettings:
                 f"unknown Ipopt linear solver {self.linear_solver!r}; Ipopt knows {', '.join(_LINEAR_SOLVERS)} "
                 "(CasADi's wheels ship mumps)"
             )
-        if self.max_iter < 1:
+        if self.max_iter is not None and self.max_iter < 1:
             raise SettingsError(f"Ipopt iteration cap must be >= 1, got {self.max_iter}")
+        if self.mu_init is not None and not (self.mu_init > 0 and np.isfinite(self.mu_init)):
+            raise SettingsError(f"Ipopt's initial barrier parameter must be positive, got {self.mu_init}")
 
 
 @dataclass
@@ -199,6 +212,22 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
     window = col.window_s if col.window_s != "auto" else (None if short else 200.0)
     return replace(col, interval_s=interval, window_s=window)
+
+
+def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
+    """Fill the route-dependent Ipopt defaults (see :class:`IpoptSettings`)."""
+    short = model.route.length_m < 1000.0
+    return replace(
+        ipopt,
+        mumps_pivot_order=ipopt.mumps_pivot_order
+        if ipopt.mumps_pivot_order is not None
+        else (0 if short else 5),
+        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-3),
+        max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
+        warm_start_init_point=(
+            ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short
+        ),
+    )
 
 
 class _Progress(ca.Callback):
@@ -289,7 +318,7 @@ def solve_inverse(
     """
     reference = reference or ReferenceSettings()
     col = _auto(collocation or CollocationSettings(), model)
-    ipopt = ipopt or IpoptSettings()
+    ipopt = _auto_ipopt(ipopt or IpoptSettings(), model)
     output = output or IntegratorSettings()
     p = model.p0 if p is None else np.asarray(p, dtype=float)
     t_start = time.perf_counter()
@@ -487,15 +516,14 @@ def solve_inverse(
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": False,
-        "ipopt.mu_init": 1e-6,
-        "ipopt.warm_start_init_point": "yes",
+        "ipopt.mu_init": ipopt.mu_init,
+        "ipopt.warm_start_init_point": "yes" if ipopt.warm_start_init_point else "no",
         "ipopt.nlp_scaling_method": "none",
     }
     opts |= custom
     if ipopt.mumps_scaling is not None:
         opts["ipopt.mumps_scaling"] = ipopt.mumps_scaling
-    if ipopt.mumps_pivot_order is not None:
-        opts["ipopt.mumps_pivot_order"] = ipopt.mumps_pivot_order
+    opts["ipopt.mumps_pivot_order"] = ipopt.mumps_pivot_order
     opts |= {f"ipopt.{k}": v for k, v in ipopt.options.items()}
     progress = _Progress(nw, g.numel()) if log.isEnabledFor(logging.INFO) else None
     if progress is not None:
@@ -520,9 +548,15 @@ def solve_inverse(
     )  # fmt: skip
     ws_states = warm_start.states[: long_model.nx]
     x_start = long_model.initial_state()
+    finish_body, finish_m = _finish(long_model)
+    finish_position = ca.Function(
+        "finish_position", [long_model.x], [long_model.body_positions_expr(long_model.x)[finish_body]]
+    )
     z_parts, v_parts, b_parts = [], [], []
     iterations, statuses, objective_sum = 0, [], 0.0
-    for i, k0 in enumerate(starts):
+    i = 0
+    while i < len(starts):
+        k0 = starts[i]
         t0 = k0 * h
         guess_z = (
             np.vstack([np.interp(t0 + t_loc, warm_start.time_s, row) for row in ws_states]) / scale[:, None]
@@ -551,6 +585,17 @@ def solve_inverse(
         z_w = wopt[:nz].reshape(nx, n_int * d + 1, order="F") * scale[:, None]
         v_w = wopt[nz : nz + nv] * v_scale
         last = i == len(starts) - 1
+        if last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
+            # The optimum arrives later than the warm start (e.g. the feedback ran beyond
+            # a limit the NLP respects): one more window, until the finish is passed.
+            if len(starts) >= _MAX_WINDOWS_FACTOR * (1 + n_total // max(1, n_int - overlap_n)):
+                raise InverseError(
+                    f"the optimal trajectory has not reached the finish ({finish_m:.1f} m) after "
+                    f"{len(starts)} windows, t = {(k0 + n_int) * h:.1f} s: it is at "
+                    f"{float(finish_position(z_w[:, -1])):.1f} m"
+                )
+            starts.append(k0 + n_int - overlap_n)
+            last = False
         keep = n_int if last else starts[i + 1] - k0
         z_parts.append(z_w[:, : keep * d + (1 if last else 0)])
         v_parts.append(v_w[: keep + (1 if (continuous and last) else 0)])
@@ -561,6 +606,7 @@ def solve_inverse(
             log.info(
                 "window %d/%d: %s in %d iterations", i + 1, len(starts), st["return_status"], st["iter_count"]
             )
+        i += 1
     t_solve = time.perf_counter()
     log.debug(
         "ipopt timing (last window): %s", {k: round(v, 3) for k, v in st.items() if k.startswith("t_wall")}
@@ -578,7 +624,7 @@ def solve_inverse(
         "nlp_variables": int(nw),
         "nlp_constraints": int(g.numel()),
         "windows": len(starts),
-        "intervals": n_total,
+        "intervals": starts[-1] + n_int,
         "interval_s": h,
         "degree": d,
         "voltage_profile": col.voltage_profile,

@@ -185,7 +185,7 @@ def test_tracking_floor_after_the_start_transient(inverse_result, which):
 def test_ipopt_converged(inverse_result):
     s = inverse_result.stats
     assert s["ipopt_success"] and s["ipopt_status"] == "Solve_Succeeded"
-    assert 1 <= s["ipopt_iterations"] <= IpoptSettings().max_iter
+    assert 1 <= s["ipopt_iterations"] <= 100  # the cap on a G-scale route (IpoptSettings)
     # N intervals of h cover the warm start's journey plus the margin.
     assert s["intervals"] == math.ceil((inverse_result.warm_start.journey_time_s + 0.5) / 0.05)
     assert len(inverse_result.nlp.time_s) == s["intervals"] + 1

@@ -390,3 +390,57 @@ def test_line_report_writes_its_files_and_balances_energy(tmp_path):
     assert m["journey_time_s"] > m["distance_m"] / 20.0
     text = (out / "report.md").read_text()
     assert "short_line" in text and "max (v − limit at the front position)" in text
+
+
+# ----------------------------------------------------------------------------- the exact inverse
+
+
+def _inverse_cli(track: str, out) -> tuple:
+    args = ["inverse", "--route", f"ttobench:{track}", "--train", "class232_freight",
+            "--fidelity", "vehicle", "--wagons", "1", "-q", "--out", str(out)]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    csv = out / "inverse.csv"
+    frame = pd.read_csv(csv) if csv.is_file() else None
+    summary_path = out / "inverse_summary.json"
+    summ = json.loads(summary_path.read_text()) if summary_path.is_file() else None
+    return result, frame, summ
+
+
+def _check_inverse_run(track: str, result, frame, summ) -> None:
+    assert result.exit_code == 0, result.output
+    assert frame is not None and summ is not None
+    route = load_route(f"ttobench:{track}")
+    train = load_consist("class232_freight", fidelity="vehicle", wagons=1)
+    # The round trip (CVODES under the optimal voltage and brake) reaches the finish ...
+    assert frame["position_m"].iloc[-1] >= route.length_m
+    # ... and agrees with the NLP's own trajectory: the collocation is a faithful model.
+    assert summ["roundtrip_speed_difference_max_mps"] < 0.05
+    # Controls within their limits, every sample.
+    assert frame["voltage_V"].min() >= train.voltage_min_V - 1e-6
+    assert frame["voltage_V"].max() <= train.voltage_max_V + 1e-6
+    assert frame["brake_force_N"].min() >= -1e-6
+    assert frame["brake_force_N"].max() <= train.brake_max_force_N * (1 + 1e-9)
+    assert (frame["speed_mps"].iloc[1:] > -0.05).all(), "the train rolled back"
+
+
+def test_inverse_cli_on_st_gallen_wil(tmp_path):
+    # The real line of the benchmark, one loaded wagon (a 40-wagon train takes minutes:
+    # bench/bench_real_line.py). The exact inverse tracks the reference at least as well as
+    # its warm start, feedback IS at K = 500, and much better where the train can keep up.
+    result, frame, summ = _inverse_cli("CH_StGallen_Wil", tmp_path / "out")
+    _check_inverse_run("CH_StGallen_Wil", result, frame, summ)
+    route = load_route("ttobench:CH_StGallen_Wil")
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=1), route, ModelOptions(yaw=False)
+    )
+    fb = simulate_feedback(model)
+    fb_rms = float(np.sqrt(np.mean((fb.speed_mps - fb.reference_speed_mps) ** 2)))
+    assert summ["roundtrip_tracking_rms_mps"] < 0.5 * fb_rms
+    # Never above the speed limit at the front's chainage.
+    assert (frame["speed_mps"] - _limit_at(route, frame["position_m"].to_numpy())).max() <= 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track", TRACKS)
+def test_inverse_cli_runs_on_every_ttobench_track(track, tmp_path):
+    _check_inverse_run(track, *_inverse_cli(track, tmp_path / "out"))
