@@ -583,6 +583,9 @@ def solve_inverse(
         objective_sum += float(sol["f"])
         wopt = np.array(sol["x"]).ravel()
         z_w = wopt[:nz].reshape(nx, n_int * d + 1, order="F") * scale[:, None]
+        # Ipopt relaxes bounds by a relative 1e-8 (bound_relax_factor): the controls are
+        # put back inside theirs, so that no sample of a brake force is negative.
+        wopt[nz:] = np.clip(wopt[nz:], lbw[nz:], ubw[nz:])
         v_w = wopt[nz : nz + nv] * v_scale
         last = i == len(starts) - 1
         if last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
