@@ -13,6 +13,7 @@ reports that instead of a mean.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import casadi as ca
@@ -23,6 +24,9 @@ from rail_ocp.solution import Solution
 from rail_ocp.steady import feedback_steady
 
 __all__ = ["LimitCycle", "LoopAnalysis", "analyse_loop", "critical_gain", "detect_limit_cycle"]
+
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,13 @@ class _Linearisation:
         ivel = model.slices()["v"].start + model.ref
         volt = ps[-2] * (ps[-1] - xs[ivel])
         residual = model.ode(xs, volt, ps[:-2])[1:]
-        self.solve = ca.rootfinder("steady", "newton", ca.Function("r", [y, ca.vertcat(s, ps)], [residual]))
+        # Newton's residual test is absolute (1e-12), but the current rows are
+        # di/dt = (V - R i - E) / L: at full scale (hundreds of volts, L of mH, gains up to
+        # 1e7) rounding alone leaves more than that. Convergence is judged instead by the
+        # size of one more Newton step relative to the state (see steady).
+        res_fun = ca.Function("r", [y, ca.vertcat(s, ps)], [residual])
+        self.solve = ca.rootfinder("steady", "newton", res_fun, {"error_on_fail": False})
+        self.residual = ca.Function("rj", [y, ca.vertcat(s, ps)], [residual, ca.jacobian(residual, y)])
         self.ivel = ivel
 
     def steady(self, s_m: float, gain: float, v_ref: float, gradient: float) -> tuple[np.ndarray, float]:
@@ -77,7 +87,16 @@ class _Linearisation:
         sl = m.slices()
         y0[sl["v"].start - 1 : sl["v"].stop - 1] = guess_v
         y0[sl["i"].start - 1 : sl["i"].stop - 1] = feedback_steady(m.train, gain, v_ref, gradient).current_A
-        y = np.array(self.solve(y0, np.concatenate([[s_m], self.p, [gain, v_ref]]))).ravel()
+        par = np.concatenate([[s_m], self.p, [gain, v_ref]])
+        y = np.array(self.solve(y0, par)).ravel()
+        r, jac = (np.array(a) for a in self.residual(y, par))
+        with np.errstate(all="ignore"):
+            step = np.linalg.lstsq(jac, r.ravel(), rcond=None)[0]
+        if not (np.all(np.isfinite(y)) and np.all(np.abs(step) <= 1e-6 * (np.abs(y) + 1e-9))):
+            raise RuntimeError(
+                f"no steady state of the loop found at K = {gain:g} V/(m/s), v_ref = {v_ref:g} m/s "
+                f"(Newton's last step {np.abs(step).max():.3g})"
+            )
         x = np.concatenate([[s_m], y])
         return x, gain * (v_ref - x[self.ivel])
 
@@ -128,7 +147,9 @@ def critical_gain(
     gain_max: float = 1e7,
 ) -> float | None:
     """Smallest gain at which the linearised loop loses stability; ``None`` if it stays
-    stable up to ``gain_max``. Found by a logarithmic scan and bisection."""
+    stable up to ``gain_max``, or up to the highest gain of the scan at which a steady state
+    can still be computed (at 1e7 V/(m/s) the steady state of a 40-wagon train is lost in
+    rounding; logged). Found by a logarithmic scan and bisection."""
     lin = _Linearisation(model, p)
     s, grad = _section_point(lin.model, section)
 
@@ -140,7 +161,14 @@ def critical_gain(
     grid = np.logspace(0, np.log10(gain_max), 29)
     prev = None
     for k in grid:
-        if unstable(k):
+        try:
+            lost = unstable(k)
+        except RuntimeError as exc:
+            if prev is None:
+                raise
+            log.info("critical gain: scan ends at K = %g V/(m/s), stable up to %g: %s", k, prev, exc)
+            return None
+        if lost:
             lo, hi = (prev if prev is not None else 0.0), k
             for _ in range(40):
                 mid = 0.5 * (lo + hi)

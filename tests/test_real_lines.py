@@ -444,3 +444,34 @@ def test_inverse_cli_on_st_gallen_wil(tmp_path):
 @pytest.mark.parametrize("track", TRACKS)
 def test_inverse_cli_runs_on_every_ttobench_track(track, tmp_path):
     _check_inverse_run(track, *_inverse_cli(track, tmp_path / "out"))
+
+
+# ----------------------------------------------------------------------------- loop stability
+
+
+def test_stability_check_finds_the_steady_state_of_a_full_scale_train():
+    # The steady state of the loop (Newton) used to fail for full-scale trains: its
+    # absolute residual test cannot be met by di/dt rows of hundreds of volts over mH.
+    from rail_ocp.stability import analyse_loop, critical_gain
+    from rail_ocp.steady import feedback_steady
+
+    route = load_route("ttobench:CH_StGallen_Wil")
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=40), route, ModelOptions(yaw=False)
+    )
+    section = route.sections[0][0]
+    loop = analyse_loop(model, 1000.0, 28.0, section)
+    assert loop.stable
+    # The speed of the linearisation point is the closed-form steady state of Eq. (17)
+    # with the model's forces, on the section's mid-point gradient.
+    from rail_ocp.stability import _Linearisation, _section_point
+
+    lin = _Linearisation(model)
+    s, grad = _section_point(lin.model, section)
+    x, _ = lin.steady(s, 1000.0, 28.0, grad)
+    closed = feedback_steady(model.train, 1000.0, 28.0, grad)
+    # the closed form puts the whole train on one gradient; the model's 632 m train sits
+    # on the profile around the mid-point, so the two agree to the gradient's variation
+    assert x[lin.ivel] == pytest.approx(closed.speed_mps, abs=0.05)
+    # ... and the scan of gains runs to its end instead of failing
+    assert critical_gain(model, 28.0, section, gain_max=1e5) is None
