@@ -3,7 +3,7 @@
 Usage::
 
     python bench/bench_real_line.py [--runs 5] [--out bench/results] [--inverse-timeout 1800]
-                                    [--skip-inverse]
+                                    [--skip-inverse] [--skip-multibody] [--inverse-cases ...]
 
 What is measured
 ----------------
@@ -33,6 +33,8 @@ K = 500), each case in a subprocess with a wall-clock cap (``--inverse-timeout``
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
 line (growth with the train), 1 wagon on the line twice and four times over (growth with
 the route), and the 40-wagon ``point`` train (which rolls back on the first gradient).
+``--inverse-cases`` picks a subset. Before the inverse, the 40-wagon train once at
+``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``).
 
 Writes ``<out>/real_line.json`` and prints a table.
 """
@@ -110,14 +112,15 @@ def repeated_route(route: Route, copies: int) -> Route:
     )
 
 
-def run_feedback(copies: int, wagons: int) -> dict[str, Any]:
+def run_feedback(copies: int, wagons: int, fidelity: str = "vehicle") -> dict[str, Any]:
     """One timed model build and feedback IS. If CVODES fails with the default settings
     (it does for short trains at this gain, see the JSON), the failure is recorded and the
-    run is timed again with 200 s integration chunks, which avoid it."""
+    run is timed again with 200 s integration chunks, which avoid it. ``multibody`` carries
+    yaw states, as ``railocp feedback --fidelity multibody`` does."""
     t0 = time.perf_counter()
-    train = load_consist(TRAIN, wagons=wagons, load="loaded", fidelity="vehicle")
+    train = load_consist(TRAIN, wagons=wagons, load="loaded", fidelity=fidelity)
     route = repeated_route(load_route(LINE), copies)
-    model = TrainModel(train, route, ModelOptions(yaw=False))
+    model = TrainModel(train, route, ModelOptions(yaw=fidelity == "multibody"))
     t1 = time.perf_counter()
     build = t1 - t0
     fb = FeedbackSettings(gain_V_per_mps=GAIN, reference=ReferenceSettings(profile="auto"))
@@ -281,6 +284,10 @@ def main() -> None:
         "--inverse-timeout", type=float, default=1800.0, help="wall-clock cap per inverse [s]"
     )
     parser.add_argument("--skip-inverse", action="store_true", help="feedback timings only")
+    parser.add_argument("--skip-multibody", action="store_true", help="no multibody feedback run")
+    parser.add_argument(
+        "--inverse-cases", nargs="*", choices=list(INVERSE_CASES), help="a subset of the inverse cases"
+    )
     parser.add_argument("--inverse-child", choices=list(INVERSE_CASES), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.inverse_child:
@@ -296,6 +303,14 @@ def main() -> None:
             r = runs[name][-1]
             print(f"round {i + 1}/{args.runs} {name}: build {r['build_s']:.2f} s, simulation {r['simulation_s']:.2f} s",
                   file=sys.stderr)  # fmt: skip
+    # The multibody fidelity on the line, once (it takes tens of seconds).
+    multibody = {}
+    if not args.skip_multibody:
+        print("feedback, multibody, 40 wagons ...", file=sys.stderr)
+        multibody = run_feedback(1, 40, "multibody")
+        print(
+            f"  simulation {multibody['simulation_s']:.1f} s, {multibody['states']} states", file=sys.stderr
+        )
     load_mid = os.getloadavg()
     feedback = {name: summarise(rs) for name, rs in runs.items()}
     base = feedback["x1, 40 wagons"]
@@ -307,7 +322,7 @@ def main() -> None:
 
     inverse = {}
     if not args.skip_inverse:
-        for case in INVERSE_CASES:
+        for case in args.inverse_cases or INVERSE_CASES:
             print(f"inverse, {case} (cap {args.inverse_timeout:g} s) ...", file=sys.stderr)
             inverse[case] = run_inverse(case, args.inverse_timeout)
             print(f"  {inverse[case]['outcome']} in {inverse[case]['wall_s']:.1f} s", file=sys.stderr)
@@ -329,6 +344,7 @@ def main() -> None:
         },
         "runs": args.runs,
         "feedback": feedback,
+        "feedback_multibody_40_wagons": multibody,
         "inverse": inverse,
         "load_average_1_5_15min": {
             "before": load_before,
