@@ -40,7 +40,8 @@ from rail_ocp.reference import Reference, ReferenceSettings
 from rail_ocp.simulate import (
     FeedbackSettings,
     IntegratorSettings,
-    _finish,
+    finish_point,
+    full_scale,
     resolved,
     simulate_feedback,
     simulate_voltage_history,
@@ -208,7 +209,7 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
     of 0.05 s intervals; on full-scale lines 1 s intervals in 200 s windows."""
-    short = model.route.length_m < 1000.0
+    short = not full_scale(model)
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
     window = col.window_s if col.window_s != "auto" else (None if short else 200.0)
     return replace(col, interval_s=interval, window_s=window)
@@ -216,7 +217,7 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
 
 def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     """Fill the route-dependent Ipopt defaults (see :class:`IpoptSettings`)."""
-    short = model.route.length_m < 1000.0
+    short = not full_scale(model)
     return replace(
         ipopt,
         mumps_pivot_order=ipopt.mumps_pivot_order
@@ -344,7 +345,7 @@ def solve_inverse(
     nx, d, h = long_model.nx, col.degree, col.interval_s
     fraction = col.horizon_margin_fraction
     if fraction is None:  # on a full-scale line the optimum can arrive well after the warm start
-        fraction = 0.0 if model.route.length_m < 1000.0 else 0.05
+        fraction = 0.05 if full_scale(model) else 0.0
     horizon_total = warm_start.journey_time_s * (1 + fraction) + col.horizon_margin_s
     n_total = int(np.ceil(horizon_total / h))
     window_n = n_total if col.window_s is None else min(n_total, max(1, round(col.window_s / h)))
@@ -548,7 +549,7 @@ def solve_inverse(
     )  # fmt: skip
     ws_states = warm_start.states[: long_model.nx]
     x_start = long_model.initial_state()
-    finish_body, finish_m = _finish(long_model)
+    finish_body, finish_m = finish_point(long_model)
     finish_position = ca.Function(
         "finish_position", [long_model.x], [long_model.body_positions_expr(long_model.x)[finish_body]]
     )

@@ -97,7 +97,7 @@ class FeedbackSettings:
 
 def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSettings:
     """The settings with every ``None`` replaced by its value for this model."""
-    dt = settings.dt_s if settings.dt_s is not None else (0.01 if model.route.length_m < 1000.0 else 1.0)
+    dt = settings.dt_s if settings.dt_s is not None else (1.0 if full_scale(model) else 0.01)
     chunk = settings.chunk_s if settings.chunk_s is not None else max(20.0, 2000 * dt)
     atol = settings.atol
     if atol is None:
@@ -105,7 +105,7 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
         weight = 0.01 * train.mass_kg * train.gravity_mps2
         deflections = [weight / link.k_N_per_m for link in train.links]
         atol = 1e-6 * min(deflections) if deflections else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-7 if model.route.length_m < 1000.0 else 1e-6)
+    rtol = settings.rtol if settings.rtol is not None else (1e-6 if full_scale(model) else 1e-7)
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol)
 
 
@@ -121,7 +121,16 @@ def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str
     return opts
 
 
-def _finish(model: TrainModel) -> tuple[int, float]:
+FULL_SCALE_ROUTE_M = 1000.0  # routes from this length on take the full-scale defaults
+
+
+def full_scale(model: TrainModel) -> bool:
+    """Whether the route is a full-scale line (1 km or more), not a G-scale test track:
+    the integrator and NLP defaults switch there (output and intervals of 1 s)."""
+    return model.route.length_m >= FULL_SCALE_ROUTE_M
+
+
+def finish_point(model: TrainModel) -> tuple[int, float]:
     """Index of the body whose chainage ends the run, and the chainage."""
     route, train = model.route, model.train
     body = train.rear_index if route.finish_body == "rear" else train.front_index
@@ -148,7 +157,7 @@ def _run(
     ``extra``; the integrator works on chunks of equal length, so absolute time enters
     as a parameter ``t0`` and one integrator serves every chunk.
     """
-    body, finish = _finish(model)
+    body, finish = finish_point(model)
     n_chunk = max(1, round(settings.chunk_s / settings.dt_s))
     grid = settings.dt_s * np.arange(1, n_chunk + 1)
     t0 = ca.SX.sym("t0")
@@ -413,7 +422,7 @@ def simulate_voltage_history(
         u_all, x_all = x_all[-1], x_all[:-1]
     else:
         u_all = np.append(np.repeat(u_int, n_sub), u_int[-1])
-    body, finish = _finish(model)
+    body, finish = finish_point(model)
     crossed = _crossing(t_all, _positions(model, x_all, body), finish)
     if crossed is None:
         raise SimulationError(
