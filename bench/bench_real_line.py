@@ -27,8 +27,8 @@ configuration once per round (so that all see the same machine load); medians.
 
 Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
 (1 s Radau intervals of degree 3 in 200 s windows overlapping by 30 s; Ipopt with METIS
-ordering, mu_init 1e-3, up to 500 iterations per window; warm start: feedback IS at
-K = 500), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
+ordering, mu_init 1e-3, tol 1e-6, up to 500 iterations per window; warm start: feedback
+IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
 1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
 line (growth with the train), 1 wagon on the line twice and four times over (growth with
@@ -80,11 +80,11 @@ WORKAROUND = IntegratorSettings(chunk_s=200.0)
 INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings overrides; {}: the defaults)
     "vehicle, 1 wagon": (1, "vehicle", 1, {}),
     "vehicle, 10 wagons": (10, "vehicle", 1, {}),
-    "vehicle, 40 wagons": (40, "vehicle", 1, {}),
     "vehicle, 1 wagon, line x2": (1, "vehicle", 2, {}),
     "vehicle, 1 wagon, line x4": (1, "vehicle", 4, {}),
     # the 40-wagon point train rolls back on the line's first gradient (reported as such)
     "point, 40 wagons": (40, "point", 1, {}),
+    "vehicle, 40 wagons": (40, "vehicle", 1, {}),  # last: minutes
 }  # fmt: skip
 
 
@@ -339,7 +339,7 @@ def main() -> None:
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
             "integrator": "IntegratorSettings() defaults: 1 s output, rtol 1e-6 on full-scale lines",
             "inverse_collocation": "CollocationSettings() defaults: 1 s intervals, degree 3, 200 s windows overlapping by 30 s",
-            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: METIS ordering, mu_init 1e-3, 500 iterations per window",
+            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: METIS ordering, mu_init 1e-3, tol 1e-6, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,
         },
         "runs": args.runs,

@@ -285,7 +285,10 @@ VoltProfileOpt = Annotated[
 ]
 RegOpt = Annotated[float, typer.Option("--regularisation", help="Weight of the voltage-change penalty.")]
 LinsolOpt = Annotated[str, typer.Option("--linear-solver", help="Ipopt linear solver.")]
-TolOpt = Annotated[float, typer.Option("--tol", help="Ipopt tolerance.")]
+TolOpt = Annotated[
+    float | None,
+    typer.Option("--tol", help="Ipopt tolerance (default: 1e-8; 1e-6 on lines of 1 km or more)."),
+]
 IterOpt = Annotated[
     int | None,
     typer.Option(
@@ -295,7 +298,7 @@ IterOpt = Annotated[
 
 
 def _nlp_settings(interval: float | None, degree: int, voltage_profile: str, regularisation: float,
-                  linear_solver: str, tol: float, max_iter: int | None, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
+                  linear_solver: str, tol: float | None, max_iter: int | None, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
     from rail_ocp.inverse import CollocationSettings, IpoptSettings
 
     col = CollocationSettings(interval_s=interval, degree=degree, voltage_profile=voltage_profile,
@@ -321,7 +324,7 @@ def inverse(
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",
-    tol: TolOpt = 1e-8,
+    tol: TolOpt = None,
     max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
@@ -369,7 +372,7 @@ def compare(
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",
-    tol: TolOpt = 1e-8,
+    tol: TolOpt = None,
     max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,

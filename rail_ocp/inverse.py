@@ -121,6 +121,7 @@ class CollocationSettings:
             raise SettingsError(f"brake weight must be a number >= 0, got {self.brake_weight}")
 
 
+_WARM_START_GAIN_FULL_SCALE = 2000.0  # V/(m/s); CVODES fails on some lines at 5000
 _MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the planned count
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
@@ -134,7 +135,9 @@ class IpoptSettings:
     linear_solver
         Ipopt's linear solver (``mumps`` ships with CasADi).
     tol
-        Ipopt's convergence tolerance.
+        Ipopt's convergence tolerance; ``None``: 1e-8 on routes shorter than 1 km, 1e-6 on
+        full-scale lines (with a heavy train the last barrier stage to 1e-8 costs many
+        iterations and moves the speed by well under a mm/s).
     max_iter
         Iteration cap (per window); ``None``: 100 on routes shorter than 1 km, 500 on
         full-scale lines, where a heavy train's window takes 60-140 iterations.
@@ -156,7 +159,7 @@ class IpoptSettings:
     """
 
     linear_solver: str = "mumps"
-    tol: float = 1e-8
+    tol: float | None = None
     max_iter: int | None = None
     mumps_scaling: int | None = 8
     mumps_pivot_order: int | None = None
@@ -165,7 +168,7 @@ class IpoptSettings:
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not (self.tol > 0 and np.isfinite(self.tol)):
+        if self.tol is not None and not (self.tol > 0 and np.isfinite(self.tol)):
             raise SettingsError(f"Ipopt tolerance must be a positive number, got {self.tol}")
         if self.linear_solver not in _LINEAR_SOLVERS:
             raise SettingsError(
@@ -223,6 +226,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
         mumps_pivot_order=ipopt.mumps_pivot_order
         if ipopt.mumps_pivot_order is not None
         else (0 if short else 5),
+        tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-6),
         mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-3),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
@@ -306,7 +310,9 @@ def solve_inverse(
     collocation, ipopt
         Transcription and solver settings.
     warm_start
-        A feedback IS solution to start from; computed with K = 500 if not given.
+        A feedback IS solution to start from; if not given, computed with K = 500 on
+        routes shorter than 1 km and K = 2000 on full-scale lines (closer to the optimum:
+        with 10 wagons on CH_StGallen_Wil, 380 Ipopt iterations instead of 811 at K = 500).
     p
         Parameter vector (defaults to the model's).
     output
@@ -339,7 +345,10 @@ def solve_inverse(
         # it into them does not itself violate the collocation equations.
         fine = resolved(output, long_model)
         fine = replace(fine, dt_s=min(fine.dt_s, col.interval_s / (col.degree + 1)))
-        warm_start = simulate_feedback(long_model, FeedbackSettings(reference=reference), p=p, settings=fine)
+        gain = _WARM_START_GAIN_FULL_SCALE if full_scale(model) else FeedbackSettings().gain_V_per_mps
+        warm_start = simulate_feedback(
+            long_model, FeedbackSettings(gain_V_per_mps=gain, reference=reference), p=p, settings=fine
+        )
     t_warm = time.perf_counter()
 
     nx, d, h = long_model.nx, col.degree, col.interval_s
