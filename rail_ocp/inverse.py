@@ -40,6 +40,7 @@ from rail_ocp.reference import Reference, ReferenceSettings
 from rail_ocp.simulate import (
     FeedbackSettings,
     IntegratorSettings,
+    SimulationError,
     finish_point,
     full_scale,
     resolved,
@@ -312,7 +313,8 @@ def solve_inverse(
     warm_start
         A feedback IS solution to start from; if not given, computed with K = 500 on
         routes shorter than 1 km and K = 2000 on full-scale lines (closer to the optimum:
-        with 10 wagons on CH_StGallen_Wil, 380 Ipopt iterations instead of 811 at K = 500).
+        with 10 wagons on CH_StGallen_Wil, 380 Ipopt iterations instead of 811 at K = 500),
+        falling back to K = 500 where CVODES fails on the stiffer loop.
     p
         Parameter vector (defaults to the model's).
     output
@@ -345,10 +347,20 @@ def solve_inverse(
         # it into them does not itself violate the collocation equations.
         fine = resolved(output, long_model)
         fine = replace(fine, dt_s=min(fine.dt_s, col.interval_s / (col.degree + 1)))
-        gain = _WARM_START_GAIN_FULL_SCALE if full_scale(model) else FeedbackSettings().gain_V_per_mps
-        warm_start = simulate_feedback(
-            long_model, FeedbackSettings(gain_V_per_mps=gain, reference=reference), p=p, settings=fine
-        )
+        gains = [FeedbackSettings().gain_V_per_mps]
+        if full_scale(model):
+            gains.insert(0, _WARM_START_GAIN_FULL_SCALE)
+        for k, gain in enumerate(gains):
+            try:
+                warm_start = simulate_feedback(
+                    long_model, FeedbackSettings(gain_V_per_mps=gain, reference=reference), p=p, settings=fine
+                )
+                break
+            except SimulationError as exc:
+                # The stiffer loop can defeat CVODES where traction and brakes switch.
+                if k == len(gains) - 1:
+                    raise
+                log.info("warm start at K = %g failed (%s); K = %g instead", gain, exc, gains[k + 1])
     t_warm = time.perf_counter()
 
     nx, d, h = long_model.nx, col.degree, col.interval_s
