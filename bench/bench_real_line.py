@@ -32,8 +32,10 @@ IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-ti
 1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
 line (growth with the train), 1 wagon on the line twice and four times over (growth with
-the route), and the 40-wagon ``point`` train (which rolls back on the first gradient).
-``--inverse-cases`` picks a subset. Before the inverse, the 40-wagon train once at
+the route), the 40-wagon ``point`` train (which rolls back on the first gradient), and
+40 wagons with 2 s intervals (not the default: half the variables).
+``--inverse-cases`` picks a subset; ``--rerun-inverse CASE ...`` reruns cases and
+replaces them in an existing report. Before the inverse, the 40-wagon train once at
 ``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``).
 
 Writes ``<out>/real_line.json`` and prints a table.
@@ -77,14 +79,16 @@ CONFIGS = {  # name -> (copies of the line, wagons)
     "x1, 10 wagons": (1, 10),
 }
 WORKAROUND = IntegratorSettings(chunk_s=200.0)
-INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings overrides; {}: the defaults)
-    "vehicle, 1 wagon": (1, "vehicle", 1, {}),
-    "vehicle, 10 wagons": (10, "vehicle", 1, {}),
-    "vehicle, 1 wagon, line x2": (1, "vehicle", 2, {}),
-    "vehicle, 1 wagon, line x4": (1, "vehicle", 4, {}),
+INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings / CollocationSettings overrides)
+    "vehicle, 1 wagon": (1, "vehicle", 1, {}, {}),
+    "vehicle, 10 wagons": (10, "vehicle", 1, {}, {}),
+    "vehicle, 1 wagon, line x2": (1, "vehicle", 2, {}, {}),
+    "vehicle, 1 wagon, line x4": (1, "vehicle", 4, {}, {}),
     # the 40-wagon point train rolls back on the line's first gradient (reported as such)
-    "point, 40 wagons": (40, "point", 1, {}),
-    "vehicle, 40 wagons": (40, "vehicle", 1, {}),  # last: minutes
+    "point, 40 wagons": (40, "point", 1, {}, {}),
+    "vehicle, 40 wagons": (40, "vehicle", 1, {}, {}),  # minutes
+    # not the default: 2 s intervals, half the variables
+    "vehicle, 40 wagons, 2 s intervals": (40, "vehicle", 1, {}, {"interval_s": 2.0}),
 }  # fmt: skip
 
 
@@ -168,7 +172,7 @@ def inverse_child(case: str) -> None:
     from rail_ocp.inverse import CollocationSettings, InverseError, IpoptSettings, solve_inverse
 
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    wagons, fidelity, copies, overrides = INVERSE_CASES[case]
+    wagons, fidelity, copies, overrides, col_overrides = INVERSE_CASES[case]
     ipopt = IpoptSettings(**overrides)
     t0 = time.perf_counter()
     train = load_consist(TRAIN, wagons=wagons, load="loaded", fidelity=fidelity)
@@ -180,7 +184,7 @@ def inverse_child(case: str) -> None:
         "route_length_m": model.route.length_m,
     }
     try:
-        res = solve_inverse(model, collocation=CollocationSettings(), ipopt=ipopt)
+        res = solve_inverse(model, collocation=CollocationSettings(**col_overrides), ipopt=ipopt)
     except (InverseError, SimulationError) as exc:  # Ipopt, or the warm start's feedback IS
         out |= {
             "success": False,
@@ -273,6 +277,20 @@ def run_inverse(case: str, timeout_s: float) -> dict[str, Any]:
     } | data
 
 
+def rerun_inverse(path: Path, cases: list[str], timeout_s: float) -> None:
+    """Run some inverse cases again and replace them in an earlier report, noting the commit."""
+    report = json.loads(path.read_text())
+    for case in cases:
+        print(f"inverse, {case} (cap {timeout_s:g} s) ...", file=sys.stderr)
+        report["inverse"][case] = run_inverse(case, timeout_s) | {"rerun_git": git_state()}
+        print(
+            f"  {report['inverse'][case]['outcome']} in {report['inverse'][case]['wall_s']:.1f} s",
+            file=sys.stderr,
+        )
+    path.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"updated {path}")
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -289,9 +307,16 @@ def main() -> None:
         "--inverse-cases", nargs="*", choices=list(INVERSE_CASES), help="a subset of the inverse cases"
     )
     parser.add_argument("--inverse-child", choices=list(INVERSE_CASES), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--rerun-inverse", nargs="+", choices=list(INVERSE_CASES),
+        help="rerun these inverse cases only and replace them in the existing <out>/real_line.json",
+    )  # fmt: skip
     args = parser.parse_args()
     if args.inverse_child:
         inverse_child(args.inverse_child)
+        return
+    if args.rerun_inverse:
+        rerun_inverse(args.out / "real_line.json", args.rerun_inverse, args.inverse_timeout)
         return
 
     load_before = os.getloadavg()
