@@ -580,15 +580,22 @@ def solve_inverse(
     while i < len(starts):
         k0 = starts[i]
         t0 = k0 * h
+        # The guess is the warm start from where it was at the window's start position
+        # (not time): with a reference by position, the optimum runs ahead of or behind
+        # the feedback by a growing distance, and a guess taken by time puts every window
+        # further off (1 wagon on the fourfold line: 24 iterations in window 1, 260 later).
+        t_ws = t0
+        if ref.profile is not None and k0 > 0:
+            t_ws = float(np.interp(x_start[0], ws_states[0], warm_start.time_s))
         guess_z = (
-            np.vstack([np.interp(t0 + t_loc, warm_start.time_s, row) for row in ws_states]) / scale[:, None]
+            np.vstack([np.interp(t_ws + t_loc, warm_start.time_s, row) for row in ws_states]) / scale[:, None]
         )
         guess_z[:, 0] = x_start / scale
-        guess_v = np.interp(t0 + t_v, warm_start.time_s, warm_start.voltage_V) / v_scale
+        guess_v = np.interp(t_ws + t_v, warm_start.time_s, warm_start.voltage_V) / v_scale
         guess_b = np.zeros(nb_ctrl)
         if braked and warm_start.brake_N is not None:
             guess_b = (
-                np.interp(t0 + t_grid + 0.5 * h, warm_start.time_s, warm_start.brake_N)
+                np.interp(t_ws + t_grid + 0.5 * h, warm_start.time_s, warm_start.brake_N)
                 / train.brake_max_force_N
             )
         lbw[:nx] = ubw[:nx] = x_start / scale
