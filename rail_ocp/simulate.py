@@ -374,7 +374,8 @@ def simulate_voltage_history(
     Parameters
     ----------
     time_s
-        Interval ends ``t_0 = 0 < t_1 < ... < t_N`` (uniform).
+        Interval ends ``t_0 = 0 < t_1 < ... < t_N`` (the inverse's windows by position
+        have intervals of their own length each).
     voltage_V
         ``N`` values held over each interval (``"piecewise_constant"``), or ``N + 1``
         values at the interval ends, linear in between (``"continuous"``).
@@ -383,10 +384,8 @@ def simulate_voltage_history(
     p = model.p0 if p is None else p
     time_s = np.asarray(time_s, dtype=float)
     voltage_V = np.asarray(voltage_V, dtype=float)
-    h = float(time_s[1] - time_s[0])
+    lengths = np.diff(time_s)
     n_int = len(time_s) - 1
-    n_sub = max(1, round(h / settings.dt_s))
-    fine = (time_s[:-1, None] + (h / n_sub) * np.arange(1, n_sub + 1)[None, :]).ravel()
     u = ca.SX.sym("u")
     bk = ca.SX.sym("brake")
     b_int = np.zeros(n_int) if brake_N is None else np.asarray(brake_N, dtype=float)[:n_int]
@@ -395,7 +394,7 @@ def simulate_voltage_history(
         volt = ca.SX.sym("V")
         x = ca.vertcat(model.x, volt)
         ode = ca.vertcat(model.ode_brake(model.x, volt, bk, model.p), u)
-        u_int = np.diff(voltage_V) / h
+        u_int = np.diff(voltage_V) / lengths
         x0 = np.append(model.initial_state(), voltage_V[0])
     else:
         x, ode = model.x, model.ode_brake(model.x, u, bk, model.p)
@@ -404,24 +403,34 @@ def simulate_voltage_history(
     # One integrator call per interval: CVODES restarts at every jump of the input.
     dae = {"x": x, "p": ca.vertcat(model.p, u, bk), "ode": ode}
     opts = _cvodes_options(model, settings)
-    integ = ca.integrator("history", "cvodes", dae, 0.0, (h / n_sub) * np.arange(1, n_sub + 1), opts)
+    integrators: dict[float, tuple[ca.Function, np.ndarray]] = {}  # one per interval length
     blocks = [x0.reshape(-1, 1)]
+    times = [np.zeros(1)]
+    subs = []
     xk = x0
     try:
         for k in range(n_int):
+            h = float(f"{lengths[k]:.9g}")  # a uniform grid's diff differs in its last bits
+            if h not in integrators:
+                n_sub = max(1, round(h / settings.dt_s))
+                grid = (h / n_sub) * np.arange(1, n_sub + 1)
+                integrators[h] = (ca.integrator("history", "cvodes", dae, 0.0, grid, opts), grid)
+            integ, grid = integrators[h]
             xf = np.array(integ(x0=xk, p=np.concatenate([p, [u_int[k], b_int[k]]]))["xf"])
             blocks.append(xf)
+            times.append(time_s[k] + grid)
+            subs.append(len(grid))
             xk = xf[:, -1]
     except RuntimeError as exc:
         raise SimulationError(
             f"CVODES failed in the voltage-history simulation at t = {time_s[k]:.2f} s: {exc}"
         ) from None
-    t_all = np.concatenate([[0.0], fine])
+    t_all = np.concatenate(times)
     x_all = np.hstack(blocks)
     if profile == "continuous":
         u_all, x_all = x_all[-1], x_all[:-1]
     else:
-        u_all = np.append(np.repeat(u_int, n_sub), u_int[-1])
+        u_all = np.append(np.repeat(u_int, subs), u_int[-1])
     body, finish = finish_point(model)
     crossed = _crossing(t_all, _positions(model, x_all, body), finish)
     if crossed is None:
@@ -430,7 +439,7 @@ def simulate_voltage_history(
         )
     k, finish_time = crossed
     keep = k + 1
-    b_all = np.append(np.repeat(b_int, n_sub), b_int[-1])[:keep] if brake_N is not None else None
+    b_all = np.append(np.repeat(b_int, subs), b_int[-1])[:keep] if brake_N is not None else None
     return Solution(
         model, "forward", t_all[:keep], x_all[:, :keep], u_all[:keep], p, None, float(finish_time), {}, b_all
     )
