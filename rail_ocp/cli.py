@@ -276,10 +276,15 @@ WindowOpt = Annotated[
     float | None,
     typer.Option(
         "--window",
-        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes, 200 s on full-scale lines).",
+        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes, 50 s on full-scale lines).",
     ),
 ]
-DegreeOpt = Annotated[int, typer.Option("--degree", help="Radau collocation points per interval.")]
+DegreeOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--degree", help="Radau collocation points per interval (default: 3; 2 on lines of 1 km or more)."
+    ),
+]
 VoltProfileOpt = Annotated[
     str, typer.Option("--voltage-profile", help="piecewise_constant or continuous voltage in the NLP.")
 ]
@@ -297,7 +302,7 @@ IterOpt = Annotated[
 ]
 
 
-def _nlp_settings(interval: float | None, degree: int, voltage_profile: str, regularisation: float,
+def _nlp_settings(interval: float | None, degree: int | None, voltage_profile: str, regularisation: float,
                   linear_solver: str, tol: float | None, max_iter: int | None, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
     from rail_ocp.inverse import CollocationSettings, IpoptSettings
 
@@ -320,7 +325,7 @@ def inverse(
     tracking: TrackingOpt = "speed",
     interval: IntervalOpt = None,
     window: WindowOpt = None,
-    degree: DegreeOpt = 3,
+    degree: DegreeOpt = None,
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",
@@ -368,7 +373,7 @@ def compare(
     v_des: VdesOpt = None,
     interval: IntervalOpt = None,
     window: WindowOpt = None,
-    degree: DegreeOpt = 3,
+    degree: DegreeOpt = None,
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
     linear_solver: LinsolOpt = "mumps",

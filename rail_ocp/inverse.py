@@ -66,9 +66,12 @@ class CollocationSettings:
     ----------
     interval_s
         Length ``h`` of a collocation interval; ``None``: 0.05 s on routes shorter than
-        1 km (the G-scale test route), 1 s on full-scale lines.
+        1 km (the G-scale test route), 1 s on full-scale lines. With a reference by
+        position, each window scales its intervals by one free factor (see ``window_s``).
     degree
-        Number of Radau points per interval.
+        Number of Radau points per interval; ``None``: 3 on routes shorter than 1 km, 2 on
+        full-scale lines (half the time per window with 40 wagons, and the round trip
+        still agrees with the NLP to ~0.01 m/s).
     voltage_profile
         ``"piecewise_constant"`` (one voltage per interval) or ``"continuous"``
         (piecewise linear between the interval ends).
@@ -81,21 +84,25 @@ class CollocationSettings:
         small price on braking, so that traction and brakes never act together.
     window_s, overlap_s
         ``None``: one NLP over the whole journey; ``"auto"``: that on routes shorter than
-        1 km, 200 s windows on full-scale lines. Otherwise overlapping windows of this
+        1 km, 50 s windows on full-scale lines. Otherwise overlapping windows of this
         length, solved one after the other, each from where the previous one's kept part
-        ends: the cost grows linearly with the route's length (for full-scale lines).
+        ends (it keeps all but its last ``overlap_s``): the cost grows linearly with the
+        route's length. With a reference by position (``speed_limits``) a window is a
+        stretch of *route*, the distance the warm start covers in ``window_s``, and its
+        duration is free: see :func:`solve_inverse`.
     horizon_margin_s, horizon_margin_fraction
-        Extra time beyond the warm start's finish (seconds, plus a fraction of its journey;
-        ``None``: 0 on routes shorter than 1 km, 5 % on full-scale lines), so the finish falls inside the horizon.
+        With a reference by time: extra time beyond the warm start's finish (seconds, plus
+        a fraction of its journey; ``None``: 0 on routes shorter than 1 km, 5 % on
+        full-scale lines), so the finish falls inside the horizon.
     """
 
     interval_s: float | None = None
-    degree: int = 3
+    degree: int | None = None
     voltage_profile: str = "piecewise_constant"
     regularisation: float = 1e-4
     brake_weight: float = 1e-3
     window_s: float | str | None = "auto"
-    overlap_s: float = 30.0
+    overlap_s: float = 15.0
     horizon_margin_s: float = 0.5
     horizon_margin_fraction: float | None = None
 
@@ -104,7 +111,7 @@ class CollocationSettings:
             raise SettingsError(
                 f"collocation interval must be a positive number of seconds, got {self.interval_s}"
             )
-        if not 1 <= self.degree <= 9:
+        if self.degree is not None and not 1 <= self.degree <= 9:
             raise SettingsError(f"collocation degree must lie in 1..9, got {self.degree}")
         if self.voltage_profile not in ("piecewise_constant", "continuous"):
             raise SettingsError(
@@ -124,6 +131,9 @@ class CollocationSettings:
 
 _WARM_START_GAIN_FULL_SCALE = 2000.0  # V/(m/s); CVODES fails on some lines at 5000
 _MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the planned count
+_TIME_FACTOR_BOUNDS = (0.05, 20.0)  # of a window by position: its intervals' length over h
+_FINISH_MARGIN_M = 1.0  # the last window by position ends this far beyond the finish
+_REST_SPEED_MPS = 0.5  # a window by position starting slower than this has a fixed duration
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
 
@@ -212,11 +222,13 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
-    of 0.05 s intervals; on full-scale lines 1 s intervals in 200 s windows."""
+    of 0.05 s intervals of degree 3; on full-scale lines 1 s intervals of degree 2 in 50 s
+    windows."""
     short = not full_scale(model)
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
-    window = col.window_s if col.window_s != "auto" else (None if short else 200.0)
-    return replace(col, interval_s=interval, window_s=window)
+    degree = col.degree if col.degree is not None else (3 if short else 2)
+    window = col.window_s if col.window_s != "auto" else (None if short else 50.0)
+    return replace(col, interval_s=interval, degree=degree, window_s=window)
 
 
 def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
@@ -364,6 +376,23 @@ def solve_inverse(
     t_warm = time.perf_counter()
 
     nx, d, h = long_model.nx, col.degree, col.interval_s
+    # With a reference by position, a window of fixed duration has a degenerate optimum: a
+    # train that stands still meets the reference's creep speed at the start, and a heavy
+    # train that cannot accelerate as the reference does is "closer" to it the slower it
+    # goes (measured: 10 wagons in 50 s windows never left the start; 40 wagons in 200 s
+    # windows crawled). So each window is a stretch of route instead, of free duration:
+    # the train must reach its end, and the tracking error is integrated over the time
+    # it takes. Where the reference can be followed, zero error is still the optimum.
+    by_position = ref.profile is not None and ref.settings.tracking == "speed"
+    finish_body, finish_m = finish_point(long_model)
+    finish_position = ca.Function(
+        "finish_position", [long_model.x], [long_model.body_positions_expr(long_model.x)[finish_body]]
+    )
+    ws_states = warm_start.states[: long_model.nx]
+    ws_time = warm_start.time_s
+    # the warm start's finish-body position, made monotone to invert it (it can roll back
+    # by millimetres at the start)
+    ws_pos = np.maximum.accumulate(np.array(finish_position.map(ws_states.shape[1])(ws_states)).ravel())
     fraction = col.horizon_margin_fraction
     if fraction is None:  # on a full-scale line the optimum can arrive well after the warm start
         fraction = 0.05 if full_scale(model) else 0.0
@@ -380,9 +409,7 @@ def solve_inverse(
     continuous = col.voltage_profile == "continuous"
     ivel = long_model.slices()["v"].start + long_model.ref
     v_norm = ref.desired_speed_mps
-    err_ws = np.trapezoid(
-        ((warm_start.speed_mps - warm_start.reference_speed_mps) / v_norm) ** 2, warm_start.time_s
-    )
+    err_ws = np.trapezoid(((warm_start.speed_mps - warm_start.reference_speed_mps) / v_norm) ** 2, ws_time)
     # The warm start's tracking error over one window counts as 1.
     track_norm = max(float(err_ws) * horizon / warm_start.journey_time_s, 1e-6 * horizon)
     # ---------------------------------------------------------------- one interval (SX)
@@ -390,13 +417,17 @@ def solve_inverse(
     braked = train.brake_max_force_N > 0
     nvk = 2 if continuous else 1
     nbk = 1 if braked else 0
-    nloc = nx * (d + 1) + nvk + nbk
-    wk = ca.SX.sym("wk", nloc)  # [scaled start state; scaled Radau states; voltage(s); brake]
-    tk = ca.SX.sym("tk")
+    nzk = nx * (d + 1)
+    nloc = nzk + nvk + nbk + 1
+    # [scaled start state; scaled Radau states; voltage(s); brake; time factor of the window]
+    wk = ca.SX.sym("wk", nloc)
+    k_h = ca.SX.sym("k_h")  # start of the interval at time factor 1, from the window's start
+    t_w = ca.SX.sym("t_w")  # start time of the window
     ps = ca.SX.sym("p", long_model.p.numel())
-    zk = ca.reshape(wk[: nx * (d + 1)], nx, d + 1)
-    vk = wk[nx * (d + 1) : nx * (d + 1) + nvk]
-    brake_k = train.brake_max_force_N * wk[-1] if braked else ca.SX(0)
+    zk = ca.reshape(wk[:nzk], nx, d + 1)
+    vk = wk[nzk : nzk + nvk]
+    brake_k = train.brake_max_force_N * wk[nzk + nvk] if braked else ca.SX(0)
+    hk = h * wk[-1]  # the interval's length
     cols = [zk[:, j] * scale for j in range(d + 1)]
     counts = ca.DM(long_model.motor_counts)
     s_begin = float(long_model.initial_state()[0])
@@ -404,63 +435,64 @@ def solve_inverse(
     front = long_model.train.front_index
     residuals, inequalities, track, penalty = [], [], 0, 0
     for j in range(1, d + 1):
+        t_j = t_w + wk[-1] * k_h + tau[j] * hk
         volt = v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if continuous else vk[0])
         slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
         f_j = long_model.ode_brake(cols[j], volt, brake_k, ps)
-        residuals.append((slope - h * f_j) / scale)
+        residuals.append((slope - hk * f_j) / scale)
         front_j = long_model.body_positions_expr(cols[j])[front]
-        v_ref_j = ref.speed_expr(tk + tau[j] * h, front_j)
-        track += b_vec[j - 1] * h * ((cols[j][ivel] - v_ref_j) / v_norm) ** 2
+        v_ref_j = ref.speed_expr(t_j, front_j)
+        track += b_vec[j - 1] * hk * ((cols[j][ivel] - v_ref_j) / v_norm) ** 2
         if ref.settings.tracking == "distance":
             # Follow the distance-time profile (the integral of Eq. 18) as well: the position
             # error, weighted as in feedback IS, in units of speed.
-            _, d_ref_j = ref.expressions(tk + tau[j] * h)
+            _, d_ref_j = ref.expressions(t_j)
             pos_err = ref.settings.position_gain_per_s * (s_begin + d_ref_j - cols[j][0])
-            track += b_vec[j - 1] * h * (pos_err / v_norm) ** 2
+            track += b_vec[j - 1] * hk * (pos_err / v_norm) ** 2
         if braked:  # a small price on braking, so traction and brakes do not fight
-            penalty += col.brake_weight * b_vec[j - 1] * h * wk[-1] / horizon
+            penalty += col.brake_weight * b_vec[j - 1] * hk * wk[nzk + nvk] / horizon
         if train.power_max_W is not None:
             inequalities.append(volt * ca.dot(counts, cols[j][isl]) / train.power_max_W - 1.0)
     n_eq = nx * d
     res_k = ca.vertcat(*residuals, *inequalities)
     nres = res_k.numel()
-    err_ws = np.trapezoid(
-        ((warm_start.speed_mps - warm_start.reference_speed_mps) / ref.desired_speed_mps) ** 2,
-        warm_start.time_s,
-    )
     track_k = track / track_norm + penalty
     lam_f, lam_k = ca.SX.sym("lam_f"), ca.SX.sym("lam_k", nres)
     hess_k = ca.triu(ca.hessian(lam_f * track_k + ca.dot(lam_k, res_k), wk)[0])
     mode = ("serial",)
-    interval = ca.Function("interval", [wk, tk, ps], [res_k, track_k]).map(n_int, *mode)
-    jac_fn = ca.Function("interval_jac", [wk, tk, ps], [ca.jacobian(res_k, wk)]).map(n_int, *mode)
-    grad_fn = ca.Function("interval_grad", [wk, tk, ps], [track_k, ca.gradient(track_k, wk)]).map(
-        n_int, *mode
-    )
-    hess_fn = ca.Function("interval_hess", [wk, tk, ps, lam_f, lam_k], [hess_k]).map(n_int, *mode)
+    ins = [wk, k_h, t_w, ps]
+    interval = ca.Function("interval", ins, [res_k, track_k]).map(n_int, *mode)
+    jac_fn = ca.Function("interval_jac", ins, [ca.jacobian(res_k, wk)]).map(n_int, *mode)
+    grad_fn = ca.Function("interval_grad", ins, [track_k, ca.gradient(track_k, wk)]).map(n_int, *mode)
+    hess_fn = ca.Function("interval_hess", [*ins, lam_f, lam_k], [hess_k]).map(n_int, *mode)
 
     # ---------------------------------------------------------------- the NLP
-    # Local variables of interval k in the global vector w = [vec(Z); V]: its nx (d+1)
-    # consecutive state entries and its voltage(s).
+    # Local variables of interval k in the global vector w = [vec(Z); V; B; time factor]:
+    # its nx (d+1) consecutive state entries, its voltage(s), its brake, and the factor.
     nz = nx * (n_int * d + 1)
     nv = n_int + 1 if continuous else n_int
     nb_ctrl = n_int if braked else 0
-    nw = nz + nv + nb_ctrl
+    nw = nz + nv + nb_ctrl + 1
+    i_tf = nw - 1
     local = np.empty((nloc, n_int), dtype=np.int64)
     for k in range(n_int):
-        local[: nx * (d + 1), k] = nx * k * d + np.arange(nx * (d + 1))
-        local[nx * (d + 1) : nx * (d + 1) + nvk, k] = nz + k + np.arange(nvk)
+        local[:nzk, k] = nx * k * d + np.arange(nzk)
+        local[nzk : nzk + nvk, k] = nz + k + np.arange(nvk)
         if braked:
-            local[-1, k] = nz + nv + k
+            local[nzk + nvk, k] = nz + nv + k
+        local[-1, k] = i_tf
     t_grid = h * np.arange(n_int)
     w = ca.MX.sym("w", nw)
     pm = ca.MX.sym("p", long_model.p.numel())
     t_off = ca.MX.sym("t0")  # start time of the window
-    lam_f_mx, lam_g_mx = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nres * n_int)
+    target = ca.MX.sym("target")  # by position: where the finish body must be at the window's end
+    lam_f_mx = ca.MX.sym("lam_f")
+    n_term = 1 if by_position else 0
+    lam_g_mx = ca.MX.sym("lam_g", nres * n_int + n_term)
     w_loc = ca.reshape(w[local.ravel(order="F").tolist()], nloc, n_int)
     p_rep = ca.repmat(pm, 1, n_int)
-    t_row = t_off + ca.DM(t_grid.reshape(1, -1))
-    res, trk = interval(w_loc, t_row, p_rep)
+    args = [w_loc, ca.DM(t_grid.reshape(1, -1)), ca.repmat(t_off, 1, n_int), p_rep]
+    res, trk = interval(*args)
     vv = w[nz : nz + nv]
     diff = _difference_matrix(nv)
     reg_hess = 2.0 * col.regularisation * ca.mtimes(diff.T, diff)  # constant, sparse
@@ -468,8 +500,8 @@ def solve_inverse(
     g = ca.vec(res)
 
     # Jacobian: interval k owns rows k*nres..; each block entry lands on one global entry.
-    jac_blocks = jac_fn(w_loc, t_row, p_rep)
-    trk_only, grad_blocks = grad_fn(w_loc, t_row, p_rep)
+    jac_blocks = jac_fn(*args)
+    trk_only, grad_blocks = grad_fn(*args)
     jsp = jac_fn.sparsity_out(0)
     jr, jc = (np.array(a) for a in ca.Sparsity(jsp).get_triplet())
     k_of = jc // nloc
@@ -477,13 +509,19 @@ def solve_inverse(
     cols_g = local[jc % nloc, k_of]
     jac_sp, jac_sel = _assemble(rows, cols_g, nres * n_int, nw)
     jac_g = ca.MX(jac_sp, ca.mtimes(jac_sel, jac_blocks.nz[:]) if jac_blocks.nnz() else 0)
+    if by_position:
+        # the end of the window: linear in the last state, so no Hessian term
+        g_term = (finish_position(w[nz - nx : nz] * scale) - target) / scale[0]
+        g = ca.vertcat(g, g_term)
+        jac_g = ca.vertcat(jac_g, ca.jacobian(g_term, w))
     grad_sel = _scatter(local.ravel(order="F"), nw)
     grad_f = ca.mtimes(grad_sel, ca.vec(grad_blocks))
     grad_f[nz : nz + nv] += ca.mtimes(reg_hess, vv)
     objective_f = ca.sum2(trk_only) + col.regularisation * ca.sumsqr(ca.mtimes(diff, vv))
 
-    # Hessian of the Lagrangian, upper triangle: blocks overlap at shared states, so sum.
-    hess_blocks = hess_fn(w_loc, t_row, p_rep, lam_f_mx, ca.reshape(lam_g_mx, nres, n_int))
+    # Hessian of the Lagrangian, upper triangle: blocks overlap at shared states (and all
+    # share the time factor), so sum.
+    hess_blocks = hess_fn(*args, lam_f_mx, ca.reshape(lam_g_mx[: nres * n_int], nres, n_int))
     hsp = hess_fn.sparsity_out(0)
     hr, hc = (np.array(a) for a in ca.Sparsity(hsp).get_triplet())
     k_of = hc // nloc
@@ -497,7 +535,7 @@ def solve_inverse(
     hess_l = ca.MX(hess_sp, ca.mtimes(hess_sel, entries))
 
     fun_opts = {"always_inline": False}
-    pn = ca.vertcat(pm, t_off)
+    pn = ca.vertcat(pm, t_off, target)
     custom = {
         "grad_f": ca.Function(
             "nlp_grad_f", [w, pn], [objective_f, grad_f], ["x", "p"], ["f", "grad_f_x"], fun_opts
@@ -517,7 +555,9 @@ def solve_inverse(
     ubw = np.full(nw, np.inf)
     lbw[nz : nz + nv], ubw[nz : nz + nv] = v_lo / v_scale, v_hi / v_scale
     if braked:
-        lbw[nz + nv :], ubw[nz + nv :] = 0.0, 1.0
+        lbw[nz + nv : i_tf], ubw[nz + nv : i_tf] = 0.0, 1.0
+    # by time the windows' intervals are h long; by position their length is free
+    lbw[i_tf], ubw[i_tf] = _TIME_FACTOR_BOUNDS if by_position else (1.0, 1.0)
     cur_rows = np.arange(isl.start, isl.stop)
     z_lb = lbw[:nz].reshape(nx, -1, order="F")
     z_ub = ubw[:nz].reshape(nx, -1, order="F")
@@ -529,7 +569,10 @@ def solve_inverse(
     t_col = (t_grid[:, None] + h * tau[None, 1:]).ravel()
     t_loc = np.concatenate([[0.0], t_col])
     t_v = h * np.arange(nv) if continuous else t_grid + 0.5 * h
-    lbg = np.tile(np.concatenate([np.zeros(n_eq), np.full(nres - n_eq, -np.inf)]), n_int)
+    lbg = np.concatenate(
+        [np.tile(np.concatenate([np.zeros(n_eq), np.full(nres - n_eq, -np.inf)]), n_int), np.zeros(n_term)]
+    )
+    ubg = np.zeros(nres * n_int + n_term)
 
     opts: dict[str, Any] = {
         "ipopt.linear_solver": ipopt.linear_solver,
@@ -547,7 +590,7 @@ def solve_inverse(
         opts["ipopt.mumps_scaling"] = ipopt.mumps_scaling
     opts["ipopt.mumps_pivot_order"] = ipopt.mumps_pivot_order
     opts |= {f"ipopt.{k}": v for k, v in ipopt.options.items()}
-    progress = _Progress(nw, g.numel()) if log.isEnabledFor(logging.INFO) else None
+    progress = _Progress(nw, g.numel()) if log.isEnabledFor(logging.DEBUG) else None
     if progress is not None:
         opts["iteration_callback"] = progress
     try:
@@ -557,55 +600,68 @@ def solve_inverse(
     t_build = time.perf_counter()
 
     # ---------------------------------------------------------------- the windows
-    # One NLP of n_int intervals serves every window: the window's start time is a
-    # parameter and its initial state a bound. Windows overlap by overlap_n intervals; each
-    # keeps its first n_int - overlap_n (the last keeps all), so the cost grows linearly
-    # with the route's length.
-    starts = [0]
+    # One NLP of n_int intervals serves every window: the window's start time (and, by
+    # position, its end) is a parameter and its initial state a bound. Windows overlap by
+    # overlap_n intervals; each keeps its first n_int - overlap_n (the last keeps all), so
+    # the cost grows linearly with the route's length.
+    starts = [0]  # by time: the windows' first intervals
     while starts[-1] + n_int < n_total:
         starts.append(min(starts[-1] + n_int - overlap_n, n_total - n_int))
+    keep_time = (n_int - overlap_n) * h
+    max_windows = _MAX_WINDOWS_FACTOR * (1 + int(np.ceil(horizon_total / keep_time)))
     log.info(
-        "inverse NLP: %d intervals of %.3g s in %d window(s) of %d, degree %d, %d variables, %d constraints",
-        n_total, h, len(starts), n_int, d, nw, g.numel(),
+        "inverse NLP: windows of %d intervals of %s%.3g s (%s), degree %d, %d variables, %d constraints",
+        n_int, "about " if by_position else "", h,
+        "by position, duration free" if by_position else f"{len(starts)} by time", d, nw, g.numel(),
     )  # fmt: skip
-    ws_states = warm_start.states[: long_model.nx]
     x_start = long_model.initial_state()
-    finish_body, finish_m = finish_point(long_model)
-    finish_position = ca.Function(
-        "finish_position", [long_model.x], [long_model.body_positions_expr(long_model.x)[finish_body]]
-    )
-    z_parts, v_parts, b_parts = [], [], []
+    z_parts, v_parts, b_parts, t_parts = [], [], [], []
     iterations, statuses, objective_sum = 0, [], 0.0
-    i = 0
-    while i < len(starts):
-        k0 = starts[i]
-        t0 = k0 * h
-        # The guess is the warm start from where it was at the window's start position
-        # (not time): with a reference by position, the optimum runs ahead of or behind
-        # the feedback by a growing distance, and a guess taken by time puts every window
-        # further off (1 wagon on the fourfold line: 24 iterations in window 1, 260 later).
-        t_ws = t0
-        if ref.profile is not None and k0 > 0:
-            t_ws = float(np.interp(x_start[0], ws_states[0], warm_start.time_s))
+    i, t0 = 0, 0.0
+    while True:
+        pos_here = float(finish_position(x_start))
+        tf0, goal = 1.0, np.nan
+        if by_position:
+            # The guess is the warm start from where it was at the window's start position
+            # (not time): the optimum runs ahead of or behind it by a growing distance.
+            t_ws = float(np.interp(pos_here, ws_pos, ws_time)) if i > 0 else 0.0
+            goal = float(np.interp(t_ws + horizon, ws_time, ws_pos))
+            # the last window runs to the finish once it lies within 1.25 windows (its
+            # intervals then stay near h: longer ones would cost accuracy)
+            last = col.window_s is None or goal + 0.25 * (goal - pos_here) >= finish_m
+            if last:
+                goal = finish_m + _FINISH_MARGIN_M
+            t_goal = float(np.interp(goal, ws_pos, ws_time)) if goal <= ws_pos[-1] else ws_time[-1]
+            tf0 = float(np.clip((t_goal - t_ws) / horizon, *_TIME_FACTOR_BOUNDS))
+            # From rest, the duration is the warm start's too: free, the train would wait
+            # where the reference is a creep speed, at almost no cost (measured: 80 s
+            # with 10 wagons, a local optimum Ipopt reached through the free duration).
+            at_rest = abs(float(x_start[ivel])) < _REST_SPEED_MPS
+            lbw[i_tf], ubw[i_tf] = (tf0, tf0) if at_rest else _TIME_FACTOR_BOUNDS
+        else:
+            t0 = starts[i] * h
+            t_ws = t0
+            last = i == len(starts) - 1
         guess_z = (
-            np.vstack([np.interp(t_ws + t_loc, warm_start.time_s, row) for row in ws_states]) / scale[:, None]
+            np.vstack([np.interp(t_ws + tf0 * t_loc, ws_time, row) for row in ws_states]) / scale[:, None]
         )
         guess_z[:, 0] = x_start / scale
-        guess_v = np.interp(t_ws + t_v, warm_start.time_s, warm_start.voltage_V) / v_scale
+        guess_v = np.interp(t_ws + tf0 * t_v, ws_time, warm_start.voltage_V) / v_scale
         guess_b = np.zeros(nb_ctrl)
         if braked and warm_start.brake_N is not None:
             guess_b = (
-                np.interp(t_ws + t_grid + 0.5 * h, warm_start.time_s, warm_start.brake_N)
+                np.interp(t_ws + tf0 * (t_grid + 0.5 * h), ws_time, warm_start.brake_N)
                 / train.brake_max_force_N
             )
         lbw[:nx] = ubw[:nx] = x_start / scale
-        w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b]), lbw, ubw)
-        sol = solver(x0=w0, p=np.append(p, t0), lbx=lbw, ubx=ubw, lbg=lbg, ubg=0)
+        w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b, [tf0]]), lbw, ubw)
+        sol = solver(x0=w0, p=np.concatenate([p, [t0, goal]]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
         st = solver.stats()
         iterations += int(st["iter_count"])
         statuses.append(st["return_status"])
+        n_win = i + 1 if by_position else len(starts)
         if not st["success"]:
-            where = f" in window {i + 1} of {len(starts)} (t = {t0:.1f} s)" if len(starts) > 1 else ""
+            where = f" in window {i + 1} (t = {t0:.1f} s, at {pos_here:.0f} m)" if n_win > 1 else ""
             raise InverseError(
                 f"Ipopt did not converge{where}: status {st['return_status']} after {st['iter_count']} iterations"
             )
@@ -616,29 +672,33 @@ def solve_inverse(
         # put back inside theirs, so that no sample of a brake force is negative.
         wopt[nz:] = np.clip(wopt[nz:], lbw[nz:], ubw[nz:])
         v_w = wopt[nz : nz + nv] * v_scale
-        last = i == len(starts) - 1
-        if last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
-            # The optimum arrives later than the warm start (e.g. the feedback ran beyond
-            # a limit the NLP respects): one more window, until the finish is passed.
-            if len(starts) >= _MAX_WINDOWS_FACTOR * (1 + n_total // max(1, n_int - overlap_n)):
-                raise InverseError(
-                    f"the optimal trajectory has not reached the finish ({finish_m:.1f} m) after "
-                    f"{len(starts)} windows, t = {(k0 + n_int) * h:.1f} s: it is at "
-                    f"{float(finish_position(z_w[:, -1])):.1f} m"
-                )
-            starts.append(k0 + n_int - overlap_n)
+        h_w = h * wopt[i_tf]
+        if not by_position and last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
+            # The optimum arrives later than the warm start: one more window, until the
+            # finish is passed.
+            starts.append(starts[i] + n_int - overlap_n)
             last = False
-        keep = n_int if last else starts[i + 1] - k0
+        keep = n_int if last else (n_int - overlap_n if by_position else starts[i + 1] - starts[i])
         z_parts.append(z_w[:, : keep * d + (1 if last else 0)])
         v_parts.append(v_w[: keep + (1 if (continuous and last) else 0)])
+        t_parts.append(t0 + h_w * np.arange(keep + (1 if last else 0)))
         if braked:
-            b_parts.append(wopt[nz + nv :][:keep] * train.brake_max_force_N)
+            b_parts.append(wopt[nz + nv : i_tf][:keep] * train.brake_max_force_N)
         x_start = z_w[:, keep * d]
-        if len(starts) > 1:
+        if n_win > 1 or not last:
             log.info(
-                "window %d/%d: %s in %d iterations", i + 1, len(starts), st["return_status"], st["iter_count"]
-            )
+                "window %d: %s in %d iterations, t = %.1f s, %.0f m%s", i + 1, st["return_status"],
+                st["iter_count"], t0, pos_here, f", intervals of {h_w:.3g} s" if by_position else "",
+            )  # fmt: skip
+        t0 += keep * h_w
         i += 1
+        if last:
+            break
+        if i >= max_windows:
+            raise InverseError(
+                f"the optimal trajectory has not reached the finish ({finish_m:.1f} m) after {i} windows, "
+                f"t = {t0:.1f} s: it is at {float(finish_position(x_start)):.1f} m"
+            )
     t_solve = time.perf_counter()
     log.debug(
         "ipopt timing (last window): %s", {k: round(v, 3) for k, v in st.items() if k.startswith("t_wall")}
@@ -655,9 +715,10 @@ def solve_inverse(
         "warm_start_time_s": t_warm - t_start,
         "nlp_variables": int(nw),
         "nlp_constraints": int(g.numel()),
-        "windows": len(starts),
-        "intervals": starts[-1] + n_int,
+        "windows": i,
+        "intervals": len(v_opt) - (1 if continuous else 0),
         "interval_s": h,
+        "windows_by": "position" if by_position else "time",
         "degree": d,
         "voltage_profile": col.voltage_profile,
         "objective": objective_sum,
@@ -666,7 +727,7 @@ def solve_inverse(
     # the NLP trajectory on the interval ends, for comparison with the round trip
     n_all = len(v_opt) - (1 if continuous else 0)
     ends = np.arange(0, n_all * d + 1, d)
-    t_ends = h * np.arange(n_all + 1)
+    t_ends = np.concatenate(t_parts)
     v_ends = np.append(v_opt, v_opt[-1]) if not continuous else v_opt
     b_ends = np.append(b_opt, b_opt[-1]) if b_opt is not None else None
     nlp_sol = Solution(long_model, "inverse", t_ends, z_opt[:, ends], v_ends, p, None, None, {}, b_ends)

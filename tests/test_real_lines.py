@@ -440,6 +440,46 @@ def test_inverse_cli_on_st_gallen_wil(tmp_path):
     assert (frame["speed_mps"] - _limit_at(route, frame["position_m"].to_numpy())).max() <= 0.05
 
 
+def _first_km(route: Route, length_m: float) -> Route:
+    """The first ``length_m`` of a route, with a stop at its end."""
+    from dataclasses import replace
+
+    def head(rows):
+        return tuple(r for r in rows if r[0] < length_m)
+
+    return replace(
+        route, length_m=length_m, finish_position_m=length_m, finish_body="front", stops_m=(0.0, length_m),
+        gradients=head(route.gradients), curvatures=head(route.curvatures),
+        speed_limits_mps=head(route.speed_limits_mps),
+    )  # fmt: skip
+
+
+def test_inverse_heavy_train_does_not_wait_at_the_start():
+    # With a reference by position, a window of fixed duration is solved best by standing
+    # still: the reference at the start is a creep speed, and a train that cannot
+    # accelerate as fast as the reference is "closer" to it the slower it goes. With 50 s
+    # windows by time, 10 wagons never left the start; with a free duration from rest, the
+    # train waited 80 s. Windows by position (from rest, of the warm start's duration)
+    # must get it there no later than its feedback warm start.
+    from rail_ocp.inverse import solve_inverse
+
+    route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 3000.0)
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=10), route, ModelOptions(yaw=False)
+    )
+    res = solve_inverse(model)
+    assert res.stats["windows_by"] == "position"
+    assert res.stats["windows"] >= 3
+    assert res.roundtrip.journey_time_s <= res.warm_start.journey_time_s + 1.0
+    # it is moving within 15 s (the warm start: within 10 s)
+    assert np.interp(15.0, res.nlp.time_s, res.nlp.speed_mps) > 0.5
+    # The round trip reproduces the NLP. (Its tracking error is not below the warm
+    # start's here: the train is at its current and power limits all along, which the NLP
+    # meets with a voltage held for 1 s at every collocation point, the feedback
+    # continuously: 5 % more squared error, also with one window over the whole run.)
+    assert res.stats["roundtrip_speed_difference_max_mps"] < 0.05
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("track", TRACKS)
 def test_inverse_cli_runs_on_every_ttobench_track(track, tmp_path):
