@@ -26,14 +26,16 @@ end of the last copy. One untimed warm-up, then ``--runs`` rounds with every
 configuration once per round (so that all see the same machine load); medians.
 
 Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
-(1 s Radau intervals of degree 3 in 200 s windows overlapping by 30 s; Ipopt with METIS
+(Radau intervals of about 1 s and degree 2 in windows by position: each the stretch the
+warm start covers in 50 s, of free duration, overlapping by 15 s; Ipopt with METIS
 ordering, mu_init 1e-3, tol 1e-6, up to 500 iterations per window; warm start: feedback
 IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
 1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
-line (growth with the train), 1 wagon on the line twice and four times over (growth with
-the route), the 40-wagon ``point`` train (which rolls back on the first gradient), and
-40 wagons with 2 s intervals (not the default: half the variables).
+line (growth with the train), 1 and 40 wagons on the line twice and 1 wagon four times
+over (growth with the route), the 40-wagon ``point`` train (which rolls back on the first
+gradient), and 10 wagons in 200 s windows (not the default: what the longer horizon
+buys in tracking, and what it costs).
 ``--inverse-cases`` picks a subset; ``--rerun-inverse CASE ...`` reruns cases and
 replaces them in an existing report. Before the inverse, the 40-wagon train once at
 ``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``).
@@ -87,8 +89,9 @@ INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings / Co
     # the 40-wagon point train rolls back on the line's first gradient (reported as such)
     "point, 40 wagons": (40, "point", 1, {}, {}),
     "vehicle, 40 wagons": (40, "vehicle", 1, {}, {}),  # minutes
-    # not the default: 2 s intervals, half the variables
-    "vehicle, 40 wagons, 2 s intervals": (40, "vehicle", 1, {}, {"interval_s": 2.0}),
+    "vehicle, 40 wagons, line x2": (40, "vehicle", 2, {}, {}),
+    # not the default: a longer horizon (200 s windows overlapping by 30 s)
+    "vehicle, 10 wagons, 200 s windows": (10, "vehicle", 1, {}, {"window_s": 200.0, "overlap_s": 30.0}),
 }  # fmt: skip
 
 
@@ -213,15 +216,14 @@ def inverse_child(case: str) -> None:
 
 def _progress(log_text: str, ipopt_text: str = "") -> dict[str, Any]:
     """What the child's log says it got through: windows done, iterations."""
-    windows = re.findall(r"window (\d+)/(\d+): (\S+) in (\d+) iterations", log_text)
-    header = re.search(r"inverse NLP: (\d+) intervals of \S+ s in (\d+) window", log_text)
+    windows = re.findall(r"window (\d+): (\S+) in (\d+) iterations", log_text)
+    header = re.search(r"inverse NLP: windows of (\d+) intervals", log_text)
     iters = re.findall(r"ipopt iter\s+(\d+)\s+objective (\S+)\s+max\|g\| (\S+)", log_text)
     num = r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?"
     table = re.findall(rf"^\s*(\d+)r?\s+({num})\s+({num})\s+({num})\s+", ipopt_text, re.MULTILINE)
     return {
-        "intervals": int(header.group(1)) if header else None,
-        "windows_total": int(header.group(2)) if header else None,
-        "windows_done": [{"window": int(a), "status": c, "iterations": int(d)} for a, _, c, d in windows],
+        "intervals_per_window": int(header.group(1)) if header else None,
+        "windows_done": [{"window": int(a), "status": c, "iterations": int(d)} for a, c, d in windows],
         "iterations_done_windows": sum(int(d) for *_, d in windows),
         # the progress callback counts across windows
         "iterations_logged": (int(iters[-1][0]) + 1) if iters else 0,
@@ -363,7 +365,7 @@ def main() -> None:
             "gain_V_per_mps": GAIN,
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
             "integrator": "IntegratorSettings() defaults: 1 s output, rtol 1e-6 on full-scale lines",
-            "inverse_collocation": "CollocationSettings() defaults: 1 s intervals, degree 3, 200 s windows overlapping by 30 s",
+            "inverse_collocation": "CollocationSettings() defaults: about 1 s intervals, degree 2, windows by position (the warm start's 50 s, free duration) overlapping by 15 s",
             "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: METIS ordering, mu_init 1e-3, tol 1e-6, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,
         },
@@ -406,7 +408,8 @@ def main() -> None:
         if iters is None:
             iters = f"{prog.get('iterations_done_windows', 0)} in {len(prog.get('windows_done', []))} finished windows"
             running = prog.get("iterations_logged", 0) - prog.get("iterations_done_windows", 0)
-            iters += f" of {prog.get('windows_total')}, + {running} in the window running"
+            if running > 0:  # the progress callback logs at DEBUG level only
+                iters += f", + {running} in the window running"
         print(f"inverse, {case}: {r['outcome']}; wall {r['wall_s']:.1f} s; iterations {iters}")
     print(f"wrote {path}")
 
