@@ -157,9 +157,11 @@ class IpoptSettings:
         delay pivots and re-factor on this KKT matrix (measured: 13 s instead of 2.6 s on
         the test route), 8 (iterative row/column scaling) does not.
     mumps_pivot_order
-        MUMPS fill-reducing ordering; ``None``: 0 (AMD) on routes shorter than 1 km, 5
-        (METIS) on full-scale lines, where it halves the time of an iteration with 40
-        wagons (measured: 1.3 s instead of 2.7 s per iteration of a 200 s window).
+        MUMPS fill-reducing ordering: 0 (AMD). On full-scale lines METIS (5) costs the same
+        per iteration of a 50 s window and was less robust: with 40 wagons on
+        CH_StGallen_Wil three windows took 140-190 iterations under METIS, none more than
+        32 under AMD (1177 against 570 iterations in all); on a 1.2 km test the same window
+        took 375 iterations under SCOTCH and 16 under AMD.
     mu_init, warm_start_init_point
         Ipopt's initial barrier parameter and whether it starts from the given point as a
         warm start; ``None``: 1e-6 and yes on routes shorter than 1 km (the feedback warm
@@ -173,7 +175,7 @@ class IpoptSettings:
     tol: float | None = None
     max_iter: int | None = None
     mumps_scaling: int | None = 8
-    mumps_pivot_order: int | None = None
+    mumps_pivot_order: int = 0
     mu_init: float | None = None
     warm_start_init_point: bool | None = None
     options: dict[str, Any] = field(default_factory=dict)
@@ -236,9 +238,6 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     short = not full_scale(model)
     return replace(
         ipopt,
-        mumps_pivot_order=ipopt.mumps_pivot_order
-        if ipopt.mumps_pivot_order is not None
-        else (0 if short else 5),
         tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-6),
         mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-3),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
