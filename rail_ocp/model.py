@@ -240,8 +240,7 @@ class TrainModel:
 
         # Gravity on each body at its own chainage (gradient = tan of the slope angle) and
         # curving resistance r = C |kappa| on each body on a curve.
-        grad = self.geometry.gradient_expr(s_body)
-        kappa = self.geometry.curvature_expr(s_body)
+        grad, kappa = self.geometry.profiles_expr(s_body)
         eps = self.options.curvature_abs_eps_per_m
         kappa_abs = ca.sqrt(kappa**2 + eps**2) - eps
         c_curv = p("curving coefficient [m]")

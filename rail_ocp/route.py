@@ -100,46 +100,91 @@ class RouteGeometry:
 
     def gradient_expr(self, s: ca.SX) -> ca.SX:
         """Smoothed gradient (rise over run) at chainage ``s``."""
-        if len(self.route.gradients) - 1 <= self.TABLE_THRESHOLD:
-            return self._gradient_sum(s)
-        return _apply(self._gradient_table, s)
+        return self.profiles_expr(s)[0]
 
     def curvature_expr(self, s: ca.SX) -> ca.SX:
         """Smoothed curvature (1/m, positive to the left) at chainage ``s``."""
-        if len(self._curvature_breaks) <= self.TABLE_THRESHOLD:
-            return self._curvature_sum(s)
-        return _apply(self._curvature_table, s)
+        return self.profiles_expr(s)[1]
+
+    def profiles_expr(self, s: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Smoothed gradient and curvature at chainage ``s``.
+
+        A profile with more than :attr:`TABLE_THRESHOLD` breakpoints is read from a lookup
+        table, and where both are, from one table with both columns: on a real line the
+        two lookups per body and time point are most of the cost of evaluating the model
+        (one two-column call costs about what one single-column call does).
+        """
+        grad_table = len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
+        curv_table = len(self._curvature_breaks) > self.TABLE_THRESHOLD
+        if grad_table and curv_table:
+            both = [self._profile_table(s[i]) for i in range(s.numel())]
+            grad = ca.vertcat(*[b[0] for b in both]).reshape(s.shape)
+            kappa = ca.vertcat(*[b[1] for b in both]).reshape(s.shape)
+            return grad, kappa
+        grad = _apply(self._gradient_table, s) if grad_table else self._gradient_sum(s)
+        kappa = _apply(self._curvature_table, s) if curv_table else self._curvature_sum(s)
+        return grad, kappa
 
     @cached_property
     def _gradient_table(self) -> ca.Function:
-        grads = self.route.gradients
-        pos = np.array([p for p, _ in grads[1:]])
-        jumps = np.array([v - b for (_, v), (_, b) in zip(grads[1:], grads[:-1], strict=True)])
-        return self._table("gradient_table", grads[0][1], pos, jumps, np.zeros_like(jumps))
+        return self._table(*self._gradient_steps)
 
     @cached_property
     def _curvature_table(self) -> ca.Function:
-        br = np.array(self._curvature_breaks)
-        return self._table("curvature_table", self.segments[0][2], br[:, 0], br[:, 1], br[:, 2])
+        return self._table(*self._curvature_steps)
 
-    def _table(
-        self, name: str, base: float, pos: np.ndarray, jumps: np.ndarray, ramps: np.ndarray
-    ) -> ca.Function:
-        """A cubic B-spline through the smoothed profile, sampled densely (w/22) across
-        each transition and sparsely elsewhere, where the profile is constant or linear
-        and the spline reproduces it exactly. One evaluation costs a binary search
-        instead of a sum over every breakpoint (hundreds on a real line)."""
+    @cached_property
+    def _gradient_steps(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """The gradient profile as (base, positions, jumps, ramps) of its transitions."""
+        grads = self.route.gradients
+        pos = np.array([p for p, _ in grads[1:]], dtype=float)
+        jumps = np.array([v - b for (_, v), (_, b) in zip(grads[1:], grads[:-1], strict=True)])
+        return float(grads[0][1]), pos, jumps, np.zeros_like(jumps)
+
+    @cached_property
+    def _curvature_steps(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """The curvature profile as (base, positions, jumps, ramps) of its transitions."""
+        br = np.array(self._curvature_breaks, dtype=float).reshape(-1, 3)
+        return float(self.segments[0][2]), br[:, 0], br[:, 1], br[:, 2]
+
+    @cached_property
+    def _profile_table(self) -> ca.Function:
+        """Gradient and curvature in one two-column table (see :meth:`profiles_expr`)."""
+        grid = np.union1d(
+            self._table_grid(self._gradient_steps[1]), self._table_grid(self._curvature_steps[1])
+        )
+        grid = self._thin(grid)
+        w = self.route.smoothing_length_m
+        values = np.column_stack(
+            [
+                _profile_values(grid, *self._gradient_steps, w),
+                _profile_values(grid, *self._curvature_steps, w),
+            ]
+        )
+        return ca.interpolant(
+            "profile_table", "bspline", [grid], values.ravel(), {"linear_solver": "csparse"}
+        )
+
+    def _table_grid(self, pos: np.ndarray) -> np.ndarray:
+        """Samples dense (w/22) across each transition and sparse elsewhere, where the
+        profile is constant or linear and a cubic spline reproduces it exactly."""
         w = self.route.smoothing_length_m
         length = self.route.length_m
         local = w * np.linspace(-0.75, 0.75, 33)
-        bp = pos
-        pts = [bp[:, None] + local[None, :]]
-        pts.append(0.5 * (bp[1:] + bp[:-1]))
+        pts = [pos[:, None] + local[None, :], 0.5 * (pos[1:] + pos[:-1])]
         pts.append(np.array([-max(1000.0, length), 0.0, length, 2.0 * length + 1000.0]))
-        grid = np.unique(np.concatenate([a.ravel() for a in pts]))
-        grid = grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, length)])]
-        values = _profile_values(grid, base, pos, jumps, ramps, w)
-        return ca.interpolant(name, "bspline", [grid], values, {"linear_solver": "csparse"})
+        return np.unique(np.concatenate([a.ravel() for a in pts]))
+
+    def _thin(self, grid: np.ndarray) -> np.ndarray:
+        return grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, self.route.length_m)])]
+
+    def _table(self, base: float, pos: np.ndarray, jumps: np.ndarray, ramps: np.ndarray) -> ca.Function:
+        """A cubic B-spline through the smoothed profile, on :meth:`_table_grid`. One
+        evaluation costs a binary search instead of a sum over every breakpoint (hundreds
+        on a real line)."""
+        grid = self._thin(self._table_grid(pos))
+        values = _profile_values(grid, base, pos, jumps, ramps, self.route.smoothing_length_m)
+        return ca.interpolant("profile_table", "bspline", [grid], values, {"linear_solver": "csparse"})
 
     @cached_property
     def gradient(self) -> ca.Function:
