@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import platform
 import subprocess
 from pathlib import Path
 
@@ -25,3 +26,15 @@ def git_state() -> dict[str, str]:
         "commit": git("rev-parse", "HEAD"),
         "dirty_files": git("status", "--porcelain", "--", "rail_ocp"),
     }
+
+
+def cpu_model() -> str:
+    """The processor's model name (Linux), to tell machines apart in the reports: timings
+    from different machines of the same kind have differed threefold."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"

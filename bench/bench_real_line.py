@@ -60,7 +60,7 @@ from pathlib import Path
 from typing import Any
 
 import casadi
-from _common import git_state
+from _common import cpu_model, git_state
 
 from rail_ocp.consist import load_consist
 from rail_ocp.line_report import DEFAULT_GAIN_V_PER_MPS
@@ -382,6 +382,7 @@ def main() -> None:
         "python": sys.version.split()[0],
         "casadi": casadi.__version__,
         "platform": platform.platform(),
+        "cpu": cpu_model(),
         "git": git_state(),
     }
     args.out.mkdir(parents=True, exist_ok=True)
