@@ -167,6 +167,11 @@ class IpoptSettings:
         warm start; ``None``: 1e-6 and yes on routes shorter than 1 km (the feedback warm
         start is then close to the optimum), 1e-3 and no on full-scale lines (where it is
         not: 1.8x fewer iterations measured on CH_StGallen_Wil with one wagon).
+    mu_strategy
+        Ipopt's barrier update, ``"monotone"`` (Fiacco-McCormick) or ``"adaptive"``. With
+        40 wagons, adaptive took 101 instead of 193 iterations on the first 6 km of
+        CH_StGallen_Wil (8-9 per window instead of 13), but 34-70 per window instead of
+        13-25 on the descents after km 15: monotone is the default.
     options
         Any further Ipopt options, by name.
     """
@@ -178,6 +183,7 @@ class IpoptSettings:
     mumps_pivot_order: int = 0
     mu_init: float | None = None
     warm_start_init_point: bool | None = None
+    mu_strategy: str = "monotone"
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -190,6 +196,10 @@ class IpoptSettings:
             )
         if self.max_iter is not None and self.max_iter < 1:
             raise SettingsError(f"Ipopt iteration cap must be >= 1, got {self.max_iter}")
+        if self.mu_strategy not in ("monotone", "adaptive"):
+            raise SettingsError(
+                f"Ipopt's mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}"
+            )
         if self.mu_init is not None and not (self.mu_init > 0 and np.isfinite(self.mu_init)):
             raise SettingsError(f"Ipopt's initial barrier parameter must be positive, got {self.mu_init}")
 
@@ -581,6 +591,7 @@ def solve_inverse(
         "ipopt.sb": "yes",
         "print_time": False,
         "ipopt.mu_init": ipopt.mu_init,
+        "ipopt.mu_strategy": ipopt.mu_strategy,
         "ipopt.warm_start_init_point": "yes" if ipopt.warm_start_init_point else "no",
         "ipopt.nlp_scaling_method": "none",
     }

@@ -487,6 +487,7 @@ def test_iteration_cap_raises_with_ipopt_status(model, feedback_sol):
         (lambda: CollocationSettings(regularisation=-1.0), ["regularisation", "-1"]),
         (lambda: IpoptSettings(tol=0.0), ["tolerance", "0"]),
         (lambda: IpoptSettings(max_iter=0), ["iteration", "0"]),
+        (lambda: IpoptSettings(mu_strategy="fast"), ["mu_strategy", "fast"]),
     ],
 )
 def test_bad_settings_raise(make, words):
