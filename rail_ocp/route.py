@@ -227,10 +227,7 @@ class RouteGeometry:
             The mean gradient (rise over run) at each front position.
         """
         front_m = np.asarray(front_m, dtype=float)
-        grads = self.route.gradients
-        base = grads[0][1]
-        pos = np.array([p for p, _ in grads[1:]], dtype=float)
-        jumps = np.array([v - b for (_, v), (_, b) in zip(grads[1:], grads[:-1], strict=True)])
+        base, pos, jumps, _ = self._gradient_steps
         w = self.route.smoothing_length_m
         if length_m == 0.0:
             return _profile_values(front_m, base, pos, jumps, np.zeros_like(jumps), w)
