@@ -70,8 +70,8 @@ class CollocationSettings:
         position, each window scales its intervals by one free factor (see ``window_s``).
     degree
         Number of Radau points per interval; ``None``: 3 on routes shorter than 1 km, 2 on
-        full-scale lines (half the time per window with 40 wagons, and the round trip
-        still agrees with the NLP to ~0.01 m/s).
+        full-scale lines (half the time per window with 40 wagons; on CH_StGallen_Wil the
+        round trip still agrees with the NLP to 0.02-0.05 m/s with 1-40 wagons).
     voltage_profile
         ``"piecewise_constant"`` (one voltage per interval) or ``"continuous"``
         (piecewise linear between the interval ends).

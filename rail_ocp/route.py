@@ -127,11 +127,16 @@ class RouteGeometry:
 
     @cached_property
     def _gradient_table(self) -> ca.Function:
-        return self._table(*self._gradient_steps)
+        return self._table("gradient_table", self._gradient_steps)
 
     @cached_property
     def _curvature_table(self) -> ca.Function:
-        return self._table(*self._curvature_steps)
+        return self._table("curvature_table", self._curvature_steps)
+
+    @cached_property
+    def _profile_table(self) -> ca.Function:
+        """Gradient and curvature in one two-column table (see :meth:`profiles_expr`)."""
+        return self._table("profile_table", self._gradient_steps, self._curvature_steps)
 
     @cached_property
     def _gradient_steps(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -147,44 +152,22 @@ class RouteGeometry:
         br = np.array(self._curvature_breaks, dtype=float).reshape(-1, 3)
         return float(self.segments[0][2]), br[:, 0], br[:, 1], br[:, 2]
 
-    @cached_property
-    def _profile_table(self) -> ca.Function:
-        """Gradient and curvature in one two-column table (see :meth:`profiles_expr`)."""
-        grid = np.union1d(
-            self._table_grid(self._gradient_steps[1]), self._table_grid(self._curvature_steps[1])
-        )
-        grid = self._thin(grid)
-        w = self.route.smoothing_length_m
-        values = np.column_stack(
-            [
-                _profile_values(grid, *self._gradient_steps, w),
-                _profile_values(grid, *self._curvature_steps, w),
-            ]
-        )
-        return ca.interpolant(
-            "profile_table", "bspline", [grid], values.ravel(), {"linear_solver": "csparse"}
-        )
-
-    def _table_grid(self, pos: np.ndarray) -> np.ndarray:
-        """Samples dense (w/22) across each transition and sparse elsewhere, where the
-        profile is constant or linear and a cubic spline reproduces it exactly."""
+    def _table(self, name: str, *profiles: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> ca.Function:
+        """A cubic B-spline through the smoothed profiles (one column each), sampled densely
+        (w/22) across each transition of any of them and sparsely elsewhere, where a
+        profile is constant or linear and the spline reproduces it exactly. One evaluation
+        costs a binary search instead of a sum over every breakpoint (hundreds on a real
+        line)."""
         w = self.route.smoothing_length_m
         length = self.route.length_m
         local = w * np.linspace(-0.75, 0.75, 33)
-        pts = [pos[:, None] + local[None, :], 0.5 * (pos[1:] + pos[:-1])]
-        pts.append(np.array([-max(1000.0, length), 0.0, length, 2.0 * length + 1000.0]))
-        return np.unique(np.concatenate([a.ravel() for a in pts]))
-
-    def _thin(self, grid: np.ndarray) -> np.ndarray:
-        return grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, self.route.length_m)])]
-
-    def _table(self, base: float, pos: np.ndarray, jumps: np.ndarray, ramps: np.ndarray) -> ca.Function:
-        """A cubic B-spline through the smoothed profile, on :meth:`_table_grid`. One
-        evaluation costs a binary search instead of a sum over every breakpoint (hundreds
-        on a real line)."""
-        grid = self._thin(self._table_grid(pos))
-        values = _profile_values(grid, base, pos, jumps, ramps, self.route.smoothing_length_m)
-        return ca.interpolant("profile_table", "bspline", [grid], values, {"linear_solver": "csparse"})
+        pts = [np.array([-max(1000.0, length), 0.0, length, 2.0 * length + 1000.0])]
+        for _, pos, _, _ in profiles:
+            pts += [pos[:, None] + local[None, :], 0.5 * (pos[1:] + pos[:-1])]
+        grid = np.unique(np.concatenate([a.ravel() for a in pts]))
+        grid = grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, length)])]
+        values = np.column_stack([_profile_values(grid, *prof, w) for prof in profiles])
+        return ca.interpolant(name, "bspline", [grid], values.ravel(), {"linear_solver": "csparse"})
 
     @cached_property
     def gradient(self) -> ca.Function:
