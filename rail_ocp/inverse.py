@@ -165,8 +165,12 @@ class IpoptSettings:
     mu_init, warm_start_init_point
         Ipopt's initial barrier parameter and whether it starts from the given point as a
         warm start; ``None``: 1e-6 and yes on routes shorter than 1 km (the feedback warm
-        start is then close to the optimum), 1e-3 and no on full-scale lines (where it is
-        not: 1.8x fewer iterations measured on CH_StGallen_Wil with one wagon).
+        start is then close to the optimum), 1e-5 and no on full-scale lines (where it is
+        not: warm_start_init_point took 1.8x more iterations on CH_StGallen_Wil with one
+        wagon). On CH_StGallen_Wil, mu_init 1e-5 instead of 1e-3 took 469 instead of 590
+        iterations with 40 wagons (103 instead of 193 on the first 6 km; 1e-4: 147, 1e-6:
+        110), 448 instead of 460 with 10 and 535 instead of 482 with one wagon, in the
+        same time (7.0 against 7.3 s).
     mu_strategy
         Ipopt's barrier update, ``"monotone"`` (Fiacco-McCormick) or ``"adaptive"``. With
         40 wagons, adaptive took 101 instead of 193 iterations on the first 6 km of
@@ -249,7 +253,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     return replace(
         ipopt,
         tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-6),
-        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-3),
+        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-5),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
             ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short
