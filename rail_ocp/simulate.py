@@ -53,14 +53,15 @@ class IntegratorSettings:
         ``None`` takes 2000 output intervals, at least 20 s.
     rtol, atol
         CVODES tolerances. ``rtol``: ``None`` takes 1e-7 on routes shorter than 1 km and
-        1e-5 on full-scale lines (30 cm in 30 km, 0.2 mm/s at 20 m/s). ``atol`` must
-        resolve spring deflections: ``None`` takes a fraction of the deflection of the
-        softest link under 1 % of the train's weight, 1e-6 of it on the G-scale test route
-        (2e-10 m) and 1e-4 on full-scale lines (5e-6 m for a freight train of 40 wagons,
-        a coupler force of about 35 N). On CH_StGallen_Wil with 40 wagons, the full-scale
-        values make the feedback IS 1.4-2x faster than 1e-6 and 1e-6 of the deflection; the
-        speeds then differ by at most 1 mm/s and the coupler forces by at most 2 kN of
-        438 kN (``bench/bench_tolerances.py``).
+        1e-6 on full-scale lines (3 cm in 30 km). ``atol`` must resolve spring
+        deflections: ``None`` takes a fraction of the deflection of the softest link under
+        1 % of the train's weight, 1e-6 of it on the G-scale test route (2e-10 m) and 1e-4
+        on full-scale lines (5e-6 m for a freight train of 40 wagons, a coupler force of
+        about 35 N). On CH_StGallen_Wil with 40 wagons, the full-scale ``atol`` makes the
+        feedback IS 1.2-1.3x faster than 1e-6 of the deflection; the speeds then differ by
+        at most 0.5 mm/s and the coupler forces by at most 0.8 kN of 438 kN
+        (``bench/bench_tolerances.py``). ``rtol`` 1e-5 would be faster still, but CVODES
+        then fails on CN_Songjiazhuang_Yizhuang (its error test, at steps of 1e-7 s).
     """
 
     dt_s: float | None = None
@@ -109,7 +110,7 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
         weight = 0.01 * train.mass_kg * train.gravity_mps2
         deflections = [weight / link.k_N_per_m for link in train.links]
         atol = (1e-4 if full_scale(model) else 1e-6) * min(deflections) if deflections else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full_scale(model) else 1e-7)
+    rtol = settings.rtol if settings.rtol is not None else (1e-6 if full_scale(model) else 1e-7)
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol)
 
 
