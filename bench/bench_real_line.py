@@ -366,7 +366,7 @@ def main() -> None:
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
             "integrator": "IntegratorSettings() defaults: 1 s output, rtol 1e-6 and atol 1e-4 of the softest link's deflection under 1 % of the weight, on full-scale lines",
             "inverse_collocation": "CollocationSettings() defaults: about 1 s intervals, degree 2, windows by position (the warm start's 50 s, free duration) overlapping by 15 s",
-            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: METIS ordering, mu_init 1e-3, tol 1e-6, 500 iterations per window; warm start feedback IS at K = 2000",
+            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: AMD ordering, mu_init 1e-5, tol 1e-6, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,
         },
         "runs": args.runs,
