@@ -27,8 +27,8 @@ configuration once per round (so that all see the same machine load); medians.
 
 Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
 (Radau intervals of about 1 s and degree 2 in windows by position: each the stretch the
-warm start covers in 50 s, of free duration, overlapping by 15 s; Ipopt with METIS
-ordering, mu_init 1e-3, tol 1e-6, up to 500 iterations per window; warm start: feedback
+warm start covers in 50 s, of free duration, overlapping by 15 s; Ipopt with AMD
+ordering, mu_init 1e-5, tol 1e-6, up to 500 iterations per window; warm start: feedback
 IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
 1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
