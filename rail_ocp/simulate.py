@@ -120,9 +120,17 @@ def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str
     curvature step (width w), which takes w / v seconds; without a cap, and with nothing
     longitudinal happening there, CVODES can jump across it and miss the curve entirely."""
     opts: dict[str, float] = {"abstol": settings.atol, "reltol": settings.rtol, "max_num_steps": 500000}
+    if full_scale(model):
+        # No step longer than an output interval (or 1 s): on a long level stretch the steps grow
+        # until one spans a change of the reference (measured: with atol 1e-4 of the
+        # deflection, 10 wagons on TTOBench's 00_var_speed_limit_100 held 33.4 m/s for
+        # 10 s under full brake, 5.7 m/s over a lower limit).
+        opts["max_step_size"] = min(settings.dt_s, 1.0)
     if model.options.yaw and any(k0 or k1 for _, k0, k1 in model.route.curvatures):
         v_max = 1.2 * max(v for _, v in model.route.speed_limits_mps)
-        opts["max_step_size"] = model.route.smoothing_length_m / (2.0 * v_max)
+        opts["max_step_size"] = min(
+            opts.get("max_step_size", np.inf), model.route.smoothing_length_m / (2.0 * v_max)
+        )
     return opts
 
 
