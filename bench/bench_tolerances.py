@@ -10,7 +10,7 @@ difference of the locomotive's speed and of any coupler force), and by journey t
 energy. The defaults of ``IntegratorSettings`` on full-scale lines were chosen from this
 table (``docs/performance.md``).
 
-Run it as ``python bench/bench_tolerances.py [--runs 2]``; it writes
+Run it as ``python bench/bench_tolerances.py [--runs 2] [--out DIR]``; it writes
 ``bench/results/tolerances.json``.
 """
 
@@ -34,7 +34,12 @@ from rail_ocp.consist import load_consist
 from rail_ocp.model import ModelOptions, TrainModel
 from rail_ocp.reference import ReferenceSettings
 from rail_ocp.scenario import load_route
-from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, simulate_feedback
+from rail_ocp.simulate import (
+    FeedbackSettings,
+    IntegratorSettings,
+    simulate_feedback,
+    softest_link_deflection_m,
+)
 
 log = logging.getLogger("bench_tolerances")
 
@@ -46,6 +51,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--wagons", type=int, default=40)
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "results", help="directory for the JSON"
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
@@ -53,8 +61,7 @@ def main() -> None:
     consist = load_consist("class232_freight", fidelity="vehicle", wagons=args.wagons, load="loaded")
     model = TrainModel(consist, route, ModelOptions(yaw=False))
     fb = FeedbackSettings(gain_V_per_mps=1000.0, reference=ReferenceSettings(profile="auto"))
-    train = model.train
-    unit = min(0.01 * train.mass_kg * train.gravity_mps2 / link.k_N_per_m for link in train.links)
+    unit = softest_link_deflection_m(model)
 
     rows, reference = [], None
     for atol_frac, rtol in PAIRS:
@@ -83,7 +90,8 @@ def main() -> None:
         log.info("%s", row)
         rows.append(row)
 
-    out = Path(__file__).parent / "results" / "tolerances.json"
+    args.out.mkdir(parents=True, exist_ok=True)
+    out = args.out / "tolerances.json"
     payload = {"cpu": cpu_model(), **git_state(), "wagons": args.wagons, "runs": args.runs, "rows": rows}
     out.write_text(json.dumps(payload, indent=2) + "\n")
     log.info("wrote %s", out)

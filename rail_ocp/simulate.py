@@ -100,16 +100,22 @@ class FeedbackSettings:
             raise SettingsError(f"gain must be a positive number, got {self.gain_V_per_mps}")
 
 
+def softest_link_deflection_m(model: TrainModel) -> float | None:
+    """Deflection of the softest link (coupler or suspension spring) under 1 % of the
+    train's weight, the scale of the default ``atol``; ``None`` for a train of one body."""
+    train = model.train
+    weight = 0.01 * train.mass_kg * train.gravity_mps2
+    return min((weight / link.k_N_per_m for link in train.links), default=None)
+
+
 def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSettings:
     """The settings with every ``None`` replaced by its value for this model."""
     dt = settings.dt_s if settings.dt_s is not None else (1.0 if full_scale(model) else 0.01)
     chunk = settings.chunk_s if settings.chunk_s is not None else max(20.0, 2000 * dt)
     atol = settings.atol
     if atol is None:
-        train = model.train
-        weight = 0.01 * train.mass_kg * train.gravity_mps2
-        deflections = [weight / link.k_N_per_m for link in train.links]
-        atol = (1e-4 if full_scale(model) else 1e-6) * min(deflections) if deflections else 1e-9
+        deflection = softest_link_deflection_m(model)
+        atol = (1e-4 if full_scale(model) else 1e-6) * deflection if deflection is not None else 1e-9
     rtol = settings.rtol if settings.rtol is not None else (1e-6 if full_scale(model) else 1e-7)
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol)
 
