@@ -292,7 +292,7 @@ RegOpt = Annotated[float, typer.Option("--regularisation", help="Weight of the v
 LinsolOpt = Annotated[str, typer.Option("--linear-solver", help="Ipopt linear solver.")]
 TolOpt = Annotated[
     float | None,
-    typer.Option("--tol", help="Ipopt tolerance (default: 1e-8; 1e-6 on lines of 1 km or more)."),
+    typer.Option("--tol", help="Ipopt tolerance (default: 1e-8; 1e-5 on lines of 1 km or more)."),
 ]
 IterOpt = Annotated[
     int | None,

@@ -146,9 +146,12 @@ class IpoptSettings:
     linear_solver
         Ipopt's linear solver (``mumps`` ships with CasADi).
     tol
-        Ipopt's convergence tolerance; ``None``: 1e-8 on routes shorter than 1 km, 1e-6 on
-        full-scale lines (with a heavy train the last barrier stage to 1e-8 costs many
-        iterations and moves the speed by well under a mm/s).
+        Ipopt's convergence tolerance; ``None``: 1e-8 on routes shorter than 1 km, 1e-5 on
+        full-scale lines (with a heavy train the last barrier stages cost many iterations
+        and barely move the optimum: on CH_StGallen_Wil 1e-5 instead of 1e-6 took 369
+        instead of 469-499 iterations with 40 wagons, 375 instead of 445 with 10 and 449
+        instead of 563 with one, and the tracking rms changed by 0.002 m/s of 4.45, by
+        -0.0005 of 1.48 and not at all).
     max_iter
         Iteration cap (per window); ``None``: 100 on routes shorter than 1 km, 500 on
         full-scale lines, where a heavy train's window takes 60-140 iterations.
@@ -252,7 +255,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     short = not full_scale(model)
     return replace(
         ipopt,
-        tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-6),
+        tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-5),
         mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-5),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
