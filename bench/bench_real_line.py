@@ -28,7 +28,7 @@ configuration once per round (so that all see the same machine load); medians.
 Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
 (Radau intervals of about 1 s and degree 2 in windows by position: each the stretch the
 warm start covers in 50 s, of free duration, overlapping by 15 s; Ipopt with AMD
-ordering, mu_init 1e-5, tol 1e-5, up to 500 iterations per window; warm start: feedback
+ordering, mu_init 1e-6, tol 1e-5, up to 500 iterations per window; warm start: feedback
 IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-timeout``,
 1800 s): success or failure, Ipopt status, windows and iterations (parsed from the log if
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
@@ -366,7 +366,7 @@ def main() -> None:
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
             "integrator": "IntegratorSettings() defaults: 1 s output, rtol 1e-6 and atol 1e-4 of the softest link's deflection under 1 % of the weight, on full-scale lines",
             "inverse_collocation": "CollocationSettings() defaults: about 1 s intervals, degree 2, windows by position (the warm start's 50 s, free duration) overlapping by 15 s",
-            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: AMD ordering, mu_init 1e-5, tol 1e-5, 500 iterations per window; warm start feedback IS at K = 2000",
+            "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: AMD ordering, mu_init 1e-6, tol 1e-5, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,
         },
         "runs": args.runs,

@@ -167,13 +167,15 @@ class IpoptSettings:
         took 375 iterations under SCOTCH and 16 under AMD.
     mu_init, warm_start_init_point
         Ipopt's initial barrier parameter and whether it starts from the given point as a
-        warm start; ``None``: 1e-6 and yes on routes shorter than 1 km (the feedback warm
-        start is then close to the optimum), 1e-5 and no on full-scale lines (where it is
-        not: warm_start_init_point took 1.8x more iterations on CH_StGallen_Wil with one
-        wagon). On CH_StGallen_Wil, mu_init 1e-5 instead of 1e-3 took 469 instead of 590
-        iterations with 40 wagons (103 instead of 193 on the first 6 km; 1e-4: 147, 1e-6:
-        110), 448 instead of 460 with 10 and 535 instead of 482 with one wagon, in the
-        same time (7.0 against 7.3 s).
+        warm start; ``None``: 1e-6 on every route, with the warm start on routes shorter
+        than 1 km (the feedback warm start is then close to the optimum) and without it on
+        full-scale lines (where it is not: warm_start_init_point took 1.8x more
+        iterations on CH_StGallen_Wil with one wagon). On CH_StGallen_Wil at tol 1e-6,
+        mu_init 1e-5 instead of 1e-3 took 469 instead of 590 iterations with 40 wagons
+        (103 instead of 193 on the first 6 km; 1e-4: 147, 1e-6: 110); at tol 1e-5, 1e-6
+        instead of 1e-5 took 317 instead of 369 with 40 wagons (first 6 km: 76 against 93;
+        1e-4: 111, 1e-7: 97), 343 instead of 375 with 10 and 394 instead of 449 with one,
+        the tracking rms within 0.001 m/s.
     mu_strategy
         Ipopt's barrier update, ``"monotone"`` (Fiacco-McCormick) or ``"adaptive"``. With
         40 wagons, adaptive took 101 instead of 193 iterations on the first 6 km of
@@ -256,7 +258,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     return replace(
         ipopt,
         tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-5),
-        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-6 if short else 1e-5),
+        mu_init=ipopt.mu_init if ipopt.mu_init is not None else 1e-6,
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
             ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short
