@@ -62,6 +62,16 @@ class IntegratorSettings:
         at most 0.5 mm/s and the coupler forces by at most 0.8 kN of 438 kN
         (``bench/bench_tolerances.py``). ``rtol`` 1e-5 would be faster still, but CVODES
         then fails on CN_Songjiazhuang_Yizhuang (its error test, at steps of 1e-7 s).
+    method
+        CVODES's linear multistep method, ``"bdf"`` or ``"adams"`` (both with Newton
+        iterations on the exact Jacobian); ``None``: BDF on routes shorter than 1 km, where
+        the G-scale wheelset suspensions are stiff (Adams: 2,931 steps instead of 799 on
+        the test route), and Adams-Moulton on full-scale lines, where the
+        step is held by accuracy (lightly damped coupler modes, every body crossing every
+        smoothed transition), not by stability, and Adams's higher orders take longer
+        steps. On CH_StGallen_Wil at K = 1000 with 40 wagons: 23,547 steps instead of
+        29,972, 27,514 right-hand sides instead of 34,269 and 2,305 Jacobians instead of
+        2,733, speeds within 0.5 mm/s and coupler forces within 0.7 kN of BDF's.
     """
 
     dt_s: float | None = None
@@ -69,12 +79,15 @@ class IntegratorSettings:
     chunk_s: float | None = None
     rtol: float | None = None
     atol: float | None = None
+    method: str | None = None
 
     def __post_init__(self) -> None:
         if self.dt_s is not None and self.dt_s <= 0:
             raise SettingsError(f"output interval must be positive, got {self.dt_s}")
         if self.t_max_s <= 0:
             raise SettingsError(f"t_max must be positive, got {self.t_max_s}")
+        if self.method not in (None, "bdf", "adams"):
+            raise SettingsError(f"integration method must be 'bdf' or 'adams', got {self.method!r}")
 
 
 @dataclass(frozen=True)
@@ -117,15 +130,21 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
         deflection = softest_link_deflection_m(model)
         atol = (1e-4 if full_scale(model) else 1e-6) * deflection if deflection is not None else 1e-9
     rtol = settings.rtol if settings.rtol is not None else (1e-6 if full_scale(model) else 1e-7)
-    return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol)
+    method = settings.method if settings.method is not None else ("adams" if full_scale(model) else "bdf")
+    return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
 
-def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str, float]:
+def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str, float | str]:
     """CVODES options. With yaw states, the step is capped so that no curve transition is
     stepped over: the guided bodies' yaw is driven only while a body crosses the smoothed
     curvature step (width w), which takes w / v seconds; without a cap, and with nothing
     longitudinal happening there, CVODES can jump across it and miss the curve entirely."""
-    opts: dict[str, float] = {"abstol": settings.atol, "reltol": settings.rtol, "max_num_steps": 500000}
+    opts: dict[str, float | str] = {
+        "abstol": settings.atol,
+        "reltol": settings.rtol,
+        "max_num_steps": 500000,
+        "linear_multistep_method": settings.method,
+    }
     if full_scale(model):
         # No step longer than an output interval (or 1 s): on a long level stretch the steps grow
         # until one spans a change of the reference (measured: with atol 1e-4 of the
