@@ -9,7 +9,7 @@ What is measured
 ----------------
 Feedback IS (``simulate_feedback``, K = 1000 V/(m/s) as in
 ``results/CH_StGallen_Wil/report.md``, the ``"auto"`` speed-limit reference, the default
-integrator settings: 1 s output, Adams, rtol 1e-6) of the class 232 with loaded Eanos wagons at
+integrator settings: 1 s output, Adams, rtol 1e-5) of the class 232 with loaded Eanos wagons at
 ``vehicle`` fidelity (no yaw states, as ``railocp feedback --fidelity vehicle``) on
 TTOBench's CH_StGallen_Wil (29.6 km):
 
@@ -364,7 +364,7 @@ def main() -> None:
             "feedback_fidelity": "vehicle (no yaw states)",
             "gain_V_per_mps": GAIN,
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
-            "integrator": "IntegratorSettings() defaults: 1 s output, Adams-Moulton, rtol 1e-6 and atol 1e-4 of the softest link's deflection under 1 % of the weight, on full-scale lines",
+            "integrator": "IntegratorSettings() defaults: 1 s output, Adams-Moulton, rtol 1e-5 and atol 1e-4 of the softest link's deflection under 1 % of the weight, on full-scale lines",
             "inverse_collocation": "CollocationSettings() defaults: about 1 s intervals, degree 2, windows by position (the warm start's 50 s, free duration) overlapping by 15 s",
             "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: AMD ordering, mu_init 1e-6, tol 1e-5, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,

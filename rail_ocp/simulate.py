@@ -53,15 +53,16 @@ class IntegratorSettings:
         ``None`` takes 2000 output intervals, at least 20 s.
     rtol, atol
         CVODES tolerances. ``rtol``: ``None`` takes 1e-7 on routes shorter than 1 km and
-        1e-6 on full-scale lines (3 cm in 30 km). ``atol`` must resolve spring
-        deflections: ``None`` takes a fraction of the deflection of the softest link under
-        1 % of the train's weight, 1e-6 of it on the G-scale test route (2e-10 m) and 1e-4
-        on full-scale lines (5e-6 m for a freight train of 40 wagons, a coupler force of
-        about 35 N). On CH_StGallen_Wil with 40 wagons, the full-scale ``atol`` makes the
-        feedback IS 1.2-1.3x faster than 1e-6 of the deflection; the speeds then differ by
-        at most 0.5 mm/s and the coupler forces by at most 0.8 kN of 438 kN
-        (``bench/bench_tolerances.py``). ``rtol`` 1e-5 would be faster still, but CVODES
-        then fails on CN_Songjiazhuang_Yizhuang (its error test, at steps of 1e-7 s).
+        1e-5 on full-scale lines. ``atol`` must resolve spring deflections: ``None`` takes
+        a fraction of the deflection of the softest link under 1 % of the train's weight,
+        1e-6 of it on the G-scale test route (2e-10 m) and 1e-4 on full-scale lines (5e-6 m
+        for a freight train of 40 wagons, a coupler force of about 35 N). On
+        CH_StGallen_Wil with 40 wagons (Adams, ``bench/bench_tolerances.py``) the
+        full-scale pair takes 2.3-2.6 s against 4.3-4.4 s for ``atol`` 1e-6 of the
+        deflection and ``rtol`` 1e-6; the speeds differ by at most 0.25 mm/s, the coupler
+        forces by at most 1.2 kN of 438 kN, the journey time by 0.5 ms. (With BDF,
+        ``rtol`` 1e-5 failed on CN_Songjiazhuang_Yizhuang, its error test at steps of
+        1e-7 s; with Adams it passes there, with 1 and 10 wagons at K = 500, 1000, 2000.)
     method
         CVODES's linear multistep method, ``"bdf"`` or ``"adams"`` (both with Newton
         iterations on the exact Jacobian); ``None``: BDF on routes shorter than 1 km, where
@@ -129,7 +130,7 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
     if atol is None:
         deflection = softest_link_deflection_m(model)
         atol = (1e-4 if full_scale(model) else 1e-6) * deflection if deflection is not None else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-6 if full_scale(model) else 1e-7)
+    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full_scale(model) else 1e-7)
     method = settings.method if settings.method is not None else ("adams" if full_scale(model) else "bdf")
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
