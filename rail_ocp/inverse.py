@@ -150,8 +150,8 @@ class IpoptSettings:
         full-scale lines (with a heavy train the last barrier stages cost many iterations
         and barely move the optimum: on CH_StGallen_Wil 1e-5 instead of 1e-6 took 369
         instead of 469-499 iterations with 40 wagons, 375 instead of 445 with 10 and 449
-        instead of 563 with one, and the tracking rms changed by 0.002 m/s of 4.45, by
-        -0.0005 of 1.48 and not at all).
+        instead of 563 with one; the tracking rms moved by +0.002 m/s (of 4.45), -0.0005
+        m/s (of 1.48) and not at all).
     max_iter
         Iteration cap (per window); ``None``: 100 on routes shorter than 1 km, 500 on
         full-scale lines, where a heavy train's window takes 60-140 iterations.

@@ -515,3 +515,44 @@ def test_stability_check_finds_the_steady_state_of_a_full_scale_train():
     assert x[lin.ivel] == pytest.approx(closed.speed_mps, abs=0.05)
     # ... and the scan of gains runs to its end instead of failing
     assert critical_gain(model, 28.0, section, gain_max=1e5) is None
+
+
+# ----------------------------------------------------------------------------- integrator
+
+
+def test_integration_method_defaults_and_validation():
+    from rail_ocp.simulate import IntegratorSettings, resolved
+
+    line = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=1),
+        load_route("ttobench:CH_StGallen_Wil"),
+        ModelOptions(yaw=False),
+    )
+    test_route = TrainModel(load_consist("br232_gondola"), load_route("test"))
+    assert resolved(IntegratorSettings(), line).method == "adams"
+    assert resolved(IntegratorSettings(), test_route).method == "bdf"
+    assert resolved(IntegratorSettings(method="bdf"), line).method == "bdf"
+    with pytest.raises(SettingsError, match="'bdf' or 'adams'"):
+        IntegratorSettings(method="rk4")
+
+
+def test_adams_and_bdf_agree_on_a_full_scale_line():
+    # Two integrators of the same ODE, each at a tolerance tighter than the defaults:
+    # their difference bounds the integration error of either.
+    from rail_ocp.simulate import IntegratorSettings
+
+    route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 4000.0)
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=10), route, ModelOptions(yaw=False)
+    )
+    fb = FeedbackSettings(gain_V_per_mps=1000.0, reference=ReferenceSettings(profile="auto"))
+    runs = {
+        m: simulate_feedback(model, fb, settings=IntegratorSettings(method=m, rtol=1e-7))
+        for m in ("bdf", "adams")
+    }
+    bdf, adams = runs["bdf"], runs["adams"]
+    assert adams.journey_time_s == pytest.approx(bdf.journey_time_s, abs=1e-3)
+    n = min(bdf.time_s.size, adams.time_s.size)
+    assert np.abs(adams.speed_mps[:n] - bdf.speed_mps[:n]).max() < 1e-4
+    forces = bdf.outputs["link_forces_N"][:, :n], adams.outputs["link_forces_N"][:, :n]
+    assert np.abs(forces[1] - forces[0]).max() < 1e-3 * np.abs(forces[0]).max()
