@@ -67,10 +67,9 @@ class IntegratorSettings:
         CVODES's linear multistep method, ``"bdf"`` or ``"adams"`` (both with Newton
         iterations on the exact Jacobian); ``None``: BDF on routes shorter than 1 km, where
         the G-scale wheelset suspensions are stiff (Adams: 2,931 steps instead of 799 on
-        the test route), and Adams-Moulton on full-scale lines, where the
-        step is held by accuracy (lightly damped coupler modes, every body crossing every
-        smoothed transition), not by stability, and Adams's higher orders take longer
-        steps. On CH_StGallen_Wil at K = 1000 with 40 wagons: 23,547 steps instead of
+        the test route), and Adams-Moulton on full-scale lines, where the step is held by
+        accuracy (lightly damped coupler modes, every body crossing every smoothed
+        transition), not by stability, and Adams's higher orders take longer steps. On CH_StGallen_Wil at K = 1000 with 40 wagons: 23,547 steps instead of
         29,972, 27,514 right-hand sides instead of 34,269 and 2,305 Jacobians instead of
         2,733, speeds within 0.5 mm/s and coupler forces within 0.7 kN of BDF's.
     """
@@ -124,14 +123,15 @@ def softest_link_deflection_m(model: TrainModel) -> float | None:
 
 def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSettings:
     """The settings with every ``None`` replaced by its value for this model."""
-    dt = settings.dt_s if settings.dt_s is not None else (1.0 if full_scale(model) else 0.01)
+    full = full_scale(model)
+    dt = settings.dt_s if settings.dt_s is not None else (1.0 if full else 0.01)
     chunk = settings.chunk_s if settings.chunk_s is not None else max(20.0, 2000 * dt)
     atol = settings.atol
     if atol is None:
         deflection = softest_link_deflection_m(model)
-        atol = (1e-4 if full_scale(model) else 1e-6) * deflection if deflection is not None else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full_scale(model) else 1e-7)
-    method = settings.method if settings.method is not None else ("adams" if full_scale(model) else "bdf")
+        atol = (1e-4 if full else 1e-6) * deflection if deflection is not None else 1e-9
+    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full else 1e-7)
+    method = settings.method if settings.method is not None else ("adams" if full else "bdf")
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
 
