@@ -452,12 +452,21 @@ def solve_inverse(
     isl = long_model.slices()["i"]
     front = long_model.train.front_index
     residuals, inequalities, track, penalty = [], [], 0, 0
+    taylor_residuals, taylor_syms, taylor_values = [], [], []
     for j in range(1, d + 1):
         t_j = t_w + wk[-1] * k_h + tau[j] * hk
         volt = v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if continuous else vk[0])
         slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
         f_j = long_model.ode_brake(cols[j], volt, brake_k, ps)
         residuals.append((slope - hk * f_j) / scale)
+        # the same residual for the derivatives, one table call per body (see profiles_taylor)
+        prof_j, syms_j, values_j = long_model.geometry.profiles_taylor(
+            long_model.body_positions_expr(cols[j])
+        )
+        f_j_taylor = long_model.ode_core(cols[j], volt, brake_k, ps, prof_j)
+        taylor_residuals.append((slope - hk * f_j_taylor) / scale)
+        taylor_syms.append(syms_j)
+        taylor_values.append(values_j)
         front_j = long_model.body_positions_expr(cols[j])[front]
         v_ref_j = ref.speed_expr(t_j, front_j)
         track += b_vec[j - 1] * hk * ((cols[j][ivel] - v_ref_j) / v_norm) ** 2
@@ -476,11 +485,19 @@ def solve_inverse(
     nres = res_k.numel()
     track_k = track / track_norm + penalty
     lam_f, lam_k = ca.SX.sym("lam_f"), ca.SX.sym("lam_k", nres)
-    hess_k = ca.triu(ca.hessian(lam_f * track_k + ca.dot(lam_k, res_k), wk)[0])
+    res_taylor = ca.vertcat(*taylor_residuals, *inequalities)
+    jac_k, hess_k = ca.substitute(
+        [
+            ca.jacobian(res_taylor, wk),
+            ca.triu(ca.hessian(lam_f * track_k + ca.dot(lam_k, res_taylor), wk)[0]),
+        ],
+        [ca.vertcat(*taylor_syms)],
+        [ca.vertcat(*taylor_values)],
+    )
     mode = ("serial",)
     ins = [wk, k_h, t_w, ps]
     interval = ca.Function("interval", ins, [res_k, track_k]).map(n_int, *mode)
-    jac_fn = ca.Function("interval_jac", ins, [ca.jacobian(res_k, wk)]).map(n_int, *mode)
+    jac_fn = ca.Function("interval_jac", ins, [jac_k]).map(n_int, *mode)
     grad_fn = ca.Function("interval_grad", ins, [track_k, ca.gradient(track_k, wk)]).map(n_int, *mode)
     hess_fn = ca.Function("interval_hess", [*ins, lam_f, lam_k], [hess_k]).map(n_int, *mode)
 

@@ -240,7 +240,11 @@ class TrainModel:
 
         # Gravity on each body at its own chainage (gradient = tan of the slope angle) and
         # curving resistance r = C |kappa| on each body on a curve.
-        grad, kappa = self.geometry.profiles_expr(s_body)
+        # The track profile at each body enters as a symbol of its own (``ode_core``) and is
+        # substituted by the route's lookup below: derivatives of the lookup can then be
+        # taken once per body (see ``rail_ocp.profile_ad``) instead of once per AD direction.
+        profile = ca.SX.sym("profile", 2 * nb)
+        grad, kappa = profile[:nb], profile[nb:]
         eps = self.options.curvature_abs_eps_per_m
         kappa_abs = ca.sqrt(kappa**2 + eps**2) - eps
         c_curv = p("curving coefficient [m]")
@@ -299,8 +303,17 @@ class TrainModel:
                 yaw_moment.append(n_j)
             xdot += [r, ca.vertcat(*r_dot)]
 
-        self.x, self.u, self.brake = x, u, brake
-        rhs = ca.vertcat(*xdot)
+        self.x, self.u, self.brake, self.profile = x, u, brake, profile
+        rhs_core = ca.vertcat(*xdot)
+        self.ode_core = ca.Function(
+            "ode_core",
+            [x, u, brake, self.p, profile],
+            [rhs_core],
+            ["x", "voltage_V", "brake_N", "p", "profile"],
+            ["xdot"],
+        )
+        self.profile_expr = ca.vertcat(*self.geometry.profiles_expr(s_body))
+        rhs = ca.substitute(rhs_core, profile, self.profile_expr)
         self.ode_brake = ca.Function(
             "ode_brake", [x, u, brake, self.p], [rhs], ["x", "voltage_V", "brake_N", "p"], ["xdot"]
         )
@@ -324,7 +337,7 @@ class TrainModel:
         self.outputs = ca.Function(
             "outputs",
             [x, u, brake, self.p],
-            list(outputs.values()),
+            ca.substitute(list(outputs.values()), [profile], [self.profile_expr]),
             ["x", "voltage_V", "brake_N", "p"],
             self.output_names,
         )

@@ -511,3 +511,81 @@ def test_plot_route_writes_pngs(spec: str, tmp_path: Path) -> None:
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert p.stat().st_size > 10_000
+
+
+# --------------------------------------------------------------------------- lookup tables
+
+
+def _points_on(route_length_m: float, grid: np.ndarray) -> np.ndarray:
+    """Random chainages on the line, and grid points (where the spline's pieces join)."""
+    rng = np.random.default_rng(7)
+    on_line = grid[(grid > 0) & (grid < route_length_m)]
+    return np.concatenate([rng.uniform(0.0, route_length_m, 400), on_line[:: max(1, on_line.size // 400)]])
+
+
+def test_bernstein_table_is_the_fitted_spline_with_its_derivatives() -> None:
+    """The table the model reads (value, slope and curvature of both profiles in Bernstein
+    form) against the CasADi B-spline it was converted from, differentiated by AD."""
+    import casadi as ca
+
+    route = load_ttobench("ttobench:CH_StGallen_Wil")
+    geometry = RouteGeometry(route)
+    fitted = geometry._profile_table
+    s = ca.MX.sym("s")
+    d1 = ca.jacobian(fitted(s), s)
+    reference = ca.Function("ref", [s], [fitted(s), d1, ca.jacobian(d1, s)])
+    pts = _points_on(route.length_m, geometry._table_grids["profile_table"])
+    expected = np.vstack([np.array(o) for o in reference.map(pts.size)(pts.reshape(1, -1))])
+    got = np.array(geometry._taylor_table.map(pts.size)(pts.reshape(1, -1)))
+    values = np.array(geometry._value_table.map(pts.size)(pts.reshape(1, -1)))
+    for row in range(6):
+        scale = np.max(np.abs(expected[row]))
+        assert scale > 0
+        np.testing.assert_allclose(got[row], expected[row], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(values, expected[:2], rtol=0, atol=1e-12 * np.max(np.abs(expected[:2])))
+
+
+def test_taylor_profiles_give_the_derivatives_of_the_lookup() -> None:
+    """``profiles_taylor``: an expression of the profiles at several bodies, differentiated
+    once and twice and then substituted, equals the same expression differentiated by AD
+    through the fitted spline itself."""
+    import casadi as ca
+
+    route = load_ttobench("ttobench:CH_StGallen_Wil")
+    geometry = RouteGeometry(route)
+    fitted = geometry._profile_table
+    x = ca.SX.sym("x", 2)
+    s = ca.vertcat(*[x[0] - 20.0 * j + (j + 1) * x[1] for j in range(4)])
+    weights = ca.DM(np.linspace(0.5, 2.0, 8))
+
+    def expression(grad: ca.SX, kappa: ca.SX) -> ca.SX:
+        prof = ca.vertcat(grad, kappa)
+        return ca.dot(weights, prof) ** 2 + ca.sin(100.0 * ca.sum1(grad)) + ca.sum1(kappa * grad)
+
+    both = ca.horzcat(*[fitted(s[j]) for j in range(4)])
+    e_ref = expression(both[0, :].T, both[1, :].T)
+    prof, symbols, values = geometry.profiles_taylor(s)
+    assert symbols.numel() == values.numel() == 4 * 7
+    e_tay = expression(prof[:4], prof[4:])
+    ref = ca.Function("ref", [x], [e_ref, ca.jacobian(e_ref, x), ca.hessian(e_ref, x)[0]])
+    tay = ca.Function(
+        "tay",
+        [x],
+        ca.substitute([e_tay, ca.jacobian(e_tay, x), ca.hessian(e_tay, x)[0]], [symbols], [values]),
+    )
+    for point in ([1234.5, 0.01], [15900.3, -0.02], [20.0, 0.0], [29000.0, 0.1]):
+        for a, b in zip(ref(point), tay(point), strict=True):
+            a, b = np.array(a), np.array(b)
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-11 * max(np.max(np.abs(a)), 1e-300))
+
+
+def test_short_profiles_have_nothing_to_substitute() -> None:
+    import casadi as ca
+
+    geometry = RouteGeometry(load_route("test"))  # the paper's route: a few breakpoints, no table
+    s = ca.SX.sym("s", 3)
+    prof, symbols, values = geometry.profiles_taylor(s)
+    assert symbols.numel() == values.numel() == 0
+    grad, kappa = geometry.profiles_expr(s)
+    f = ca.Function("f", [s], [prof - ca.vertcat(grad, kappa)])
+    assert np.max(np.abs(np.array(f([1.0, 7.5, 30.0])))) == 0.0
