@@ -145,6 +145,34 @@ class TrainModel:
             names += [f"{n} yaw rate [rad/s]" for n in bodies]
         return names
 
+    @cached_property
+    def ode_integrator(self) -> ca.Function:
+        """:attr:`ode_brake` for CVODES, with its Jacobian given.
+
+        CasADi's AD of :attr:`ode_brake` differentiates each body's table call once per
+        colour of the Jacobian; here the Jacobian is built from
+        :meth:`RouteGeometry.profiles_taylor` instead (one table call per body) and handed
+        over as the function's ``custom_jacobian``, which an MX graph around the call uses
+        (``jac_penalty`` 0). Values and derivatives are those of :attr:`ode_brake`. On a
+        route without tables it is :attr:`ode_brake` itself.
+        """
+        x, u, brake, p = self.x, self.u, self.brake, self.p
+        rhs = self.ode_brake(x, u, brake, p)
+        profile, symbols, values = self.geometry.profiles_taylor(self.body_positions_expr(x))
+        if symbols.numel() == 0:
+            return self.ode_brake
+        rhs_taylor = self.ode_core(x, u, brake, p, profile)
+        ins = [x, u, brake, p]
+        jac = ca.substitute([ca.jacobian(rhs_taylor, v) for v in ins], [symbols], [values])
+        out = ca.SX.sym("out_xdot", rhs.sparsity())
+        names = ["x", "voltage_V", "brake_N", "p"]
+        jac_fn = ca.Function(
+            "jac_ode_integrator", [*ins, out], jac, [*names, "out_xdot"], [f"jac_xdot_{n}" for n in names]
+        )
+        return ca.Function(
+            "ode_integrator", ins, [rhs], names, ["xdot"], {"custom_jacobian": jac_fn, "jac_penalty": 0}
+        )
+
     @property
     def nx(self) -> int:
         """Number of states."""
