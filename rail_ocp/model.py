@@ -153,8 +153,9 @@ class TrainModel:
         colour of the Jacobian; here the Jacobian is built from
         :meth:`RouteGeometry.profiles_taylor` instead (one table call per body) and handed
         over as the function's ``custom_jacobian``, which an MX graph around the call uses
-        (``jac_penalty`` 0). Values and derivatives are those of :attr:`ode_brake`. On a
-        route without tables it is :attr:`ode_brake` itself.
+        (``jac_penalty`` 0). Values and state, voltage and brake derivatives are those of
+        :attr:`ode_brake`; the parameters are not differentiable. On a route without
+        tables it is :attr:`ode_brake` itself.
         """
         x, u, brake, p = self.x, self.u, self.brake, self.p
         rhs = self.ode_brake(x, u, brake, p)
@@ -163,15 +164,18 @@ class TrainModel:
             return self.ode_brake
         rhs_taylor = self.ode_core(x, u, brake, p, profile)
         ins = [x, u, brake, p]
-        jac = ca.substitute([ca.jacobian(rhs_taylor, v) for v in ins], [symbols], [values])
+        jac = ca.substitute([ca.jacobian(rhs_taylor, v) for v in ins[:3]], [symbols], [values])
+        # The parameters are not differentiated (is_diff_in): CVODES needs d/dx only, and a
+        # Jacobian in the thousands of parameters of a multibody train would be paid at
+        # every Jacobian evaluation.
+        jac.append(ca.SX(rhs.numel(), p.numel()))
         out = ca.SX.sym("out_xdot", rhs.sparsity())
         names = ["x", "voltage_V", "brake_N", "p"]
         jac_fn = ca.Function(
             "jac_ode_integrator", [*ins, out], jac, [*names, "out_xdot"], [f"jac_xdot_{n}" for n in names]
         )
-        return ca.Function(
-            "ode_integrator", ins, [rhs], names, ["xdot"], {"custom_jacobian": jac_fn, "jac_penalty": 0}
-        )
+        opts = {"custom_jacobian": jac_fn, "jac_penalty": 0, "is_diff_in": [True, True, True, False]}
+        return ca.Function("ode_integrator", ins, [rhs], names, ["xdot"], opts)
 
     @property
     def nx(self) -> int:
