@@ -570,6 +570,9 @@ def test_integrator_jacobian_is_the_models(fidelity: str, yaw: bool) -> None:
         load_consist("class232_freight", fidelity=fidelity, wagons=3), route, ModelOptions(yaw=yaw)
     )
     assert model.ode_integrator is not model.ode_brake
+    # CVODES differentiates by the state only; a Jacobian in the parameters would be paid at
+    # every Jacobian evaluation (197 s instead of 38 s with 40 wagons at multibody fidelity)
+    assert model.ode_integrator.is_diff_in() == [True, True, True, False]
     x_mx = ca.MX.sym("x", model.nx)
     volt = 0.3 * ca.sum1(x_mx[model.slices()["v"]])  # the voltage a feedback law makes of the state
     jac_int = ca.Function("j", [x_mx], [ca.jacobian(model.ode_integrator(x_mx, volt, 2e4, model.p0), x_mx)])
