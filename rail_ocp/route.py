@@ -20,6 +20,7 @@ straights, circular arcs and clothoids, by Gauss-Legendre quadrature of
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -29,6 +30,8 @@ import numpy as np
 from rail_ocp.scenario import Route
 
 __all__ = ["RouteGeometry", "smoothramp", "smoothstep"]
+
+log = logging.getLogger(__name__)
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(16)
 
@@ -119,7 +122,8 @@ class RouteGeometry:
         grad_table = len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
         curv_table = len(self._curvature_breaks) > self.TABLE_THRESHOLD
         if self._uses_both_tables:
-            both = [self._value_table(s[i]) for i in range(s.numel())]
+            table = self._value_table if self._bernstein_works else self._profile_table
+            both = [table(s[i]) for i in range(s.numel())]
             grad = ca.vertcat(*[b[0] for b in both]).reshape(s.shape)
             kappa = ca.vertcat(*[b[1] for b in both]).reshape(s.shape)
             return grad, kappa
@@ -192,7 +196,7 @@ class RouteGeometry:
         profiles) ``profile`` is :meth:`profiles_expr` and there is nothing to substitute.
         """
         n = s.numel()
-        if not self._uses_both_tables:
+        if not (self._uses_both_tables and self._bernstein_works):
             grad, kappa = self.profiles_expr(s)
             return ca.vertcat(ca.vec(grad), ca.vec(kappa)), ca.SX(0, 1), ca.SX(0, 1)
         coef = ca.SX.sym("profile_taylor", 6, n)  # value, slope, curvature of both columns
@@ -203,6 +207,30 @@ class RouteGeometry:
         profile = ca.vertcat(taylor[0].T, taylor[1].T)
         values = ca.horzcat(*[self._taylor_table(s[i]) for i in range(n)])
         return profile, ca.vertcat(ca.vec(coef), sigma.T), ca.vertcat(ca.vec(values), ca.vec(s))
+
+    @cached_property
+    def _bernstein_works(self) -> bool:
+        """Whether this CasADi evaluates the Bernstein tables right, called from SX and at
+        their knots. CasADi 3.8.0 and earlier do not (zeros at knots of multiplicity 3, or
+        no SX call of a B-spline at all); there the fitted interpolant is used instead,
+        with CasADi's own derivatives: the same answers, more slowly."""
+        table = self._profile_table  # fitted first: it records its grid
+        grid = self._table_grids["profile_table"]
+        inside = grid[(grid > 0.0) & (grid < self.route.length_m)]
+        pts = np.concatenate([inside[:: max(1, inside.size // 50)], 0.5 * (inside[1:6] + inside[:5])])
+        s = ca.SX.sym("s")
+        try:
+            check = ca.Function("check", [s], [self._value_table(s) - table(s)])
+            diff = np.array(check.map(pts.size)(pts.reshape(1, -1)))
+        except RuntimeError:
+            return False
+        scale = max(float(np.max(np.abs(np.array(table.map(pts.size)(pts.reshape(1, -1)))))), 1e-300)
+        ok = bool(np.max(np.abs(diff)) <= 1e-9 * scale)
+        if not ok:
+            log.warning(
+                "this CasADi evaluates B-splines with repeated knots wrongly; using the slower lookup"
+            )
+        return ok
 
     @property
     def _uses_both_tables(self) -> bool:

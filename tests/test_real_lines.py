@@ -569,6 +569,9 @@ def test_integrator_jacobian_is_the_models(fidelity: str, yaw: bool) -> None:
     model = TrainModel(
         load_consist("class232_freight", fidelity=fidelity, wagons=3), route, ModelOptions(yaw=yaw)
     )
+    if not model.geometry._bernstein_works:
+        assert model.ode_integrator is model.ode_brake  # the fallback: CasADi's own Jacobian
+        return
     assert model.ode_integrator is not model.ode_brake
     # CVODES differentiates by the state only; a Jacobian in the parameters would be paid at
     # every Jacobian evaluation (197 s instead of 38 s with 40 wagons at multibody fidelity)

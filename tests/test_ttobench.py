@@ -530,6 +530,8 @@ def test_bernstein_table_is_the_fitted_spline_with_its_derivatives() -> None:
 
     route = load_ttobench("ttobench:CH_StGallen_Wil")
     geometry = RouteGeometry(route)
+    if not geometry._bernstein_works:
+        pytest.skip("this CasADi evaluates B-splines with repeated knots wrongly (the fallback is in use)")
     fitted = geometry._profile_table
     s = ca.MX.sym("s")
     d1 = ca.jacobian(fitted(s), s)
@@ -565,7 +567,8 @@ def test_taylor_profiles_give_the_derivatives_of_the_lookup() -> None:
     both = ca.horzcat(*[fitted(s[j]) for j in range(4)])
     e_ref = expression(both[0, :].T, both[1, :].T)
     prof, symbols, values = geometry.profiles_taylor(s)
-    assert symbols.numel() == values.numel() == 4 * 7
+    # 6 coefficients and sigma per body; none where this CasADi falls back to its own AD
+    assert symbols.numel() == values.numel() == (4 * 7 if geometry._bernstein_works else 0)
     e_tay = expression(prof[:4], prof[4:])
     ref = ca.Function("ref", [x], [e_ref, ca.jacobian(e_ref, x), ca.hessian(e_ref, x)[0]])
     tay = ca.Function(
