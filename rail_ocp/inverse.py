@@ -460,14 +460,13 @@ def solve_inverse(
         f_j = long_model.ode_brake(cols[j], volt, brake_k, ps)
         residuals.append((slope - hk * f_j) / scale)
         # the same residual for the derivatives, one table call per body (see profiles_taylor)
-        prof_j, syms_j, values_j = long_model.geometry.profiles_taylor(
-            long_model.body_positions_expr(cols[j])
-        )
+        s_body_j = long_model.body_positions_expr(cols[j])
+        prof_j, syms_j, values_j = long_model.geometry.profiles_taylor(s_body_j)
         f_j_taylor = long_model.ode_core(cols[j], volt, brake_k, ps, prof_j)
         taylor_residuals.append((slope - hk * f_j_taylor) / scale)
         taylor_syms.append(syms_j)
         taylor_values.append(values_j)
-        front_j = long_model.body_positions_expr(cols[j])[front]
+        front_j = s_body_j[front]
         v_ref_j = ref.speed_expr(t_j, front_j)
         track += b_vec[j - 1] * hk * ((cols[j][ivel] - v_ref_j) / v_norm) ** 2
         if ref.settings.tracking == "distance":

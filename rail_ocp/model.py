@@ -274,7 +274,7 @@ class TrainModel:
         # curving resistance r = C |kappa| on each body on a curve.
         # The track profile at each body enters as a symbol of its own (``ode_core``) and is
         # substituted by the route's lookup below: derivatives of the lookup can then be
-        # taken once per body (see ``rail_ocp.profile_ad``) instead of once per AD direction.
+        # taken once per body (``RouteGeometry.profiles_taylor``), not once per AD direction.
         profile = ca.SX.sym("profile", 2 * nb)
         grad, kappa = profile[:nb], profile[nb:]
         eps = self.options.curvature_abs_eps_per_m

@@ -207,7 +207,8 @@ def _run(
         dae = {"x": model.x, "p": pall, "t": t, "ode": ode}
     else:
         # An MX graph around the call, so that CVODES's Jacobian is the one the function
-        # brings (see TrainModel.ode_integrator): 15-25 % less time on CH_StGallen_Wil.
+        # brings (see TrainModel.ode_integrator; 40 wagons on CH_StGallen_Wil: 1.99-2.15 s
+        # instead of 2.30-2.37 s in one process).
         control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
         x_mx, t_mx, p_mx = ca.MX.sym("x", model.nx), ca.MX.sym("t"), ca.MX.sym("p", pall.numel())
         volt_mx, brake_mx = control(x_mx, t_mx, p_mx)
