@@ -335,7 +335,7 @@ class TrainModel:
                 yaw_moment.append(n_j)
             xdot += [r, ca.vertcat(*r_dot)]
 
-        self.x, self.u, self.brake, self.profile = x, u, brake, profile
+        self.x, self.u, self.brake = x, u, brake
         rhs_core = ca.vertcat(*xdot)
         self.ode_core = ca.Function(
             "ode_core",
@@ -344,8 +344,8 @@ class TrainModel:
             ["x", "voltage_V", "brake_N", "p", "profile"],
             ["xdot"],
         )
-        self.profile_expr = ca.vertcat(*self.geometry.profiles_expr(s_body))
-        rhs = ca.substitute(rhs_core, profile, self.profile_expr)
+        profile_at_bodies = ca.vertcat(*self.geometry.profiles_expr(s_body))
+        rhs = ca.substitute(rhs_core, profile, profile_at_bodies)
         self.ode_brake = ca.Function(
             "ode_brake", [x, u, brake, self.p], [rhs], ["x", "voltage_V", "brake_N", "p"], ["xdot"]
         )
@@ -369,7 +369,7 @@ class TrainModel:
         self.outputs = ca.Function(
             "outputs",
             [x, u, brake, self.p],
-            ca.substitute(list(outputs.values()), [profile], [self.profile_expr]),
+            ca.substitute(list(outputs.values()), [profile], [profile_at_bodies]),
             ["x", "voltage_V", "brake_N", "p"],
             self.output_names,
         )

@@ -119,14 +119,14 @@ class RouteGeometry:
         the fitted spline rewritten in Bernstein form (:attr:`_value_table`): the same
         values to rounding, and a call costs 0.75 instead of 1.05 us.
         """
-        grad_table = len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
-        curv_table = len(self._curvature_breaks) > self.TABLE_THRESHOLD
         if self._uses_both_tables:
             table = self._value_table if self._bernstein_works else self._profile_table
             both = [table(s[i]) for i in range(s.numel())]
             grad = ca.vertcat(*[b[0] for b in both]).reshape(s.shape)
             kappa = ca.vertcat(*[b[1] for b in both]).reshape(s.shape)
             return grad, kappa
+        grad_table = len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
+        curv_table = len(self._curvature_breaks) > self.TABLE_THRESHOLD
         grad = _apply(self._gradient_table, s) if grad_table else self._gradient_sum(s)
         kappa = _apply(self._curvature_table, s) if curv_table else self._curvature_sum(s)
         return grad, kappa
@@ -159,11 +159,18 @@ class RouteGeometry:
         return float(self.segments[0][2]), br[:, 0], br[:, 1], br[:, 2]
 
     def _table(self, name: str, *profiles: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> ca.Function:
-        """A cubic B-spline through the smoothed profiles (one column each), sampled densely
-        (w/22) across each transition of any of them and sparsely elsewhere, where a
-        profile is constant or linear and the spline reproduces it exactly. One evaluation
-        costs a binary search instead of a sum over every breakpoint (hundreds on a real
-        line)."""
+        """A cubic B-spline through the smoothed profiles (one column each) on
+        :meth:`_table_grid`. One evaluation costs a binary search instead of a sum over
+        every breakpoint (hundreds on a real line)."""
+        grid = self._table_grid(*profiles)
+        w = self.route.smoothing_length_m
+        values = np.column_stack([_profile_values(grid, *prof, w) for prof in profiles])
+        return ca.interpolant(name, "bspline", [grid], values.ravel(), {"linear_solver": "csparse"})
+
+    def _table_grid(self, *profiles: tuple[float, np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """Sample points of a table: dense (w/22) across each transition of any of the
+        profiles and sparse elsewhere, where a profile is constant or linear and the cubic
+        spline reproduces it exactly."""
         w = self.route.smoothing_length_m
         length = self.route.length_m
         local = w * np.linspace(-0.75, 0.75, 33)
@@ -171,14 +178,12 @@ class RouteGeometry:
         for _, pos, _, _ in profiles:
             pts += [pos[:, None] + local[None, :], 0.5 * (pos[1:] + pos[:-1])]
         grid = np.unique(np.concatenate([a.ravel() for a in pts]))
-        grid = grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, length)])]
-        values = np.column_stack([_profile_values(grid, *prof, w) for prof in profiles])
-        self._table_grids[name] = grid
-        return ca.interpolant(name, "bspline", [grid], values.ravel(), {"linear_solver": "csparse"})
+        return grid[np.concatenate([[True], np.diff(grid) > 1e-9 * max(1.0, length)])]
 
     @cached_property
-    def _table_grids(self) -> dict[str, np.ndarray]:
-        return {}
+    def _profile_grid(self) -> np.ndarray:
+        """The grid of :attr:`_profile_table`."""
+        return self._table_grid(self._gradient_steps, self._curvature_steps)
 
     def profiles_taylor(self, s: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """The profiles of :meth:`profiles_expr` for derivatives: ``(profile, symbols, values)``.
@@ -214,18 +219,16 @@ class RouteGeometry:
         their knots. CasADi 3.8.0 and earlier do not (zeros at knots of multiplicity 3, or
         no SX call of a B-spline at all); there the fitted interpolant is used instead,
         with CasADi's own derivatives: the same answers, more slowly."""
-        table = self._profile_table  # fitted first: it records its grid
-        grid = self._table_grids["profile_table"]
+        grid = self._profile_grid
         inside = grid[(grid > 0.0) & (grid < self.route.length_m)]
         pts = np.concatenate([inside[:: max(1, inside.size // 50)], 0.5 * (inside[1:6] + inside[:5])])
         s = ca.SX.sym("s")
         try:
-            check = ca.Function("check", [s], [self._value_table(s) - table(s)])
-            diff = np.array(check.map(pts.size)(pts.reshape(1, -1)))
+            check = ca.Function("check", [s], [self._value_table(s), self._profile_table(s)])
+            got, fitted = (np.array(v) for v in check.map(pts.size)(pts.reshape(1, -1)))
         except RuntimeError:
             return False
-        scale = max(float(np.max(np.abs(np.array(table.map(pts.size)(pts.reshape(1, -1)))))), 1e-300)
-        ok = bool(np.max(np.abs(diff)) <= 1e-9 * scale)
+        ok = bool(np.max(np.abs(got - fitted)) <= 1e-9 * max(float(np.max(np.abs(fitted))), 1e-300))
         if not ok:
             log.warning(
                 "this CasADi evaluates B-splines with repeated knots wrongly; using the slower lookup"
@@ -258,7 +261,7 @@ class RouteGeometry:
         are stored in Bernstein form on knots of multiplicity 3 (they are continuous), so
         the conversion is exact to rounding."""
         table = self._profile_table
-        grid = self._table_grids["profile_table"]
+        grid = self._profile_grid
         s = ca.MX.sym("s")
         d1 = ca.jacobian(table(s), s)
         d2 = ca.jacobian(d1, s)

@@ -536,7 +536,7 @@ def test_bernstein_table_is_the_fitted_spline_with_its_derivatives() -> None:
     s = ca.MX.sym("s")
     d1 = ca.jacobian(fitted(s), s)
     reference = ca.Function("ref", [s], [fitted(s), d1, ca.jacobian(d1, s)])
-    pts = _points_on(route.length_m, geometry._table_grids["profile_table"])
+    pts = _points_on(route.length_m, geometry._profile_grid)
     expected = np.vstack([np.array(o) for o in reference.map(pts.size)(pts.reshape(1, -1))])
     got = np.array(geometry._taylor_table.map(pts.size)(pts.reshape(1, -1)))
     values = np.array(geometry._value_table.map(pts.size)(pts.reshape(1, -1)))
