@@ -177,6 +177,25 @@ class TrainModel:
         opts = {"custom_jacobian": jac_fn, "jac_penalty": 0, "is_diff_in": [True, True, True, False]}
         return ca.Function("ode_integrator", ins, [rhs], names, ["xdot"], opts)
 
+    @cached_property
+    def ode_compiled(self) -> ca.Function | None:
+        """:attr:`ode_integrator` and its Jacobian as compiled C code, or ``None`` where no C
+        compiler is found or it fails (see :mod:`rail_ocp.compiled`: built once per model
+        and kept in a cache on disk). The same values and Jacobian to rounding."""
+        from rail_ocp.compiled import compiled
+
+        # a check point away from rest, so that every term of the model is exercised
+        x = self.initial_state()
+        x[self.slices()["v"]] = 10.0
+        x[1 : self.nb] += 1e-3 * np.linspace(-1.0, 1.0, self.nb - 1)
+        for name in ("i", "psi", "r"):
+            if name in self.slices():
+                x[self.slices()[name]] += 0.01
+        u = 0.5 * (self.train.voltage_min_V + self.train.voltage_max_V)
+        return compiled(
+            self.ode_integrator, [x, np.array(u), np.array(0.1 * self.train.brake_max_force_N), self.p0]
+        )
+
     @property
     def nx(self) -> int:
         """Number of states."""

@@ -72,6 +72,14 @@ class IntegratorSettings:
         transition), not by stability, and Adams's higher orders take longer steps. On CH_StGallen_Wil at K = 1000 with 40 wagons: 23,547 steps instead of
         29,972, 27,514 right-hand sides instead of 34,269 and 2,305 Jacobians instead of
         2,733, speeds within 0.5 mm/s and coupler forces within 0.7 kN of BDF's.
+    compile
+        Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_compiled`, built
+        once per model and cached on disk; the same values to rounding). ``None``: where
+        the model reads profile tables (real lines) and a C compiler is found, else the
+        interpreted model; ``True``: always, and an error if it cannot be compiled;
+        ``False``: never. On CH_StGallen_Wil with 40 wagons the feedback IS takes 1.0 s
+        instead of 1.9 s (right-hand side 20 instead of 50 us, Jacobian 67 instead of
+        135 us); compiling takes 5-6 s the first time.
     """
 
     dt_s: float | None = None
@@ -80,6 +88,7 @@ class IntegratorSettings:
     rtol: float | None = None
     atol: float | None = None
     method: str | None = None
+    compile: bool | None = None
 
     def __post_init__(self) -> None:
         if self.dt_s is not None and self.dt_s <= 0:
@@ -202,7 +211,8 @@ def _run(
     t0 = ca.SX.sym("t0")
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
-    if model.ode_integrator is model.ode_brake:
+    ode_fn = _ode_function(model, settings)
+    if ode_fn is model.ode_brake:
         ode = ca.substitute(model.ode_brake(model.x, voltage, brake, model.p), t, t + t0)
         dae = {"x": model.x, "p": pall, "t": t, "ode": ode}
     else:
@@ -212,7 +222,7 @@ def _run(
         control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
         x_mx, t_mx, p_mx = ca.MX.sym("x", model.nx), ca.MX.sym("t"), ca.MX.sym("p", pall.numel())
         volt_mx, brake_mx = control(x_mx, t_mx, p_mx)
-        ode_mx = model.ode_integrator(x_mx, volt_mx, brake_mx, p_mx[: model.p.numel()])
+        ode_mx = ode_fn(x_mx, volt_mx, brake_mx, p_mx[: model.p.numel()])
         dae = {"x": x_mx, "p": p_mx, "t": t_mx, "ode": ode_mx}
     opts = _cvodes_options(model, settings)
     integ = ca.integrator("train", "cvodes", dae, 0.0, grid, opts)
@@ -256,6 +266,21 @@ def _run(
     u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
     u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
     return t_all, x_all, u_all, b_all, float(finish_time)
+
+
+def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
+    """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_integrator`
+    (which is :attr:`TrainModel.ode_brake` itself on a route without tables)."""
+    wanted = settings.compile if settings.compile is not None else model.ode_integrator is not model.ode_brake
+    if not wanted:
+        return model.ode_integrator
+    fast = model.ode_compiled
+    if fast is None and settings.compile:
+        raise SimulationError(
+            "compile=True, but the model could not be compiled (no C compiler, or it failed: "
+            "see the log); set CC to a C compiler, or leave compile at None"
+        )
+    return fast if fast is not None else model.ode_integrator
 
 
 def _in_pieces(

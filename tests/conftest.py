@@ -21,6 +21,16 @@ FORWARD_VOLTAGE_V = 5.6
 FEEDBACK_GAIN_V_PER_MPS = 500.0
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_code_cache(tmp_path_factory):
+    """Compiled models (rail_ocp.compiled) go to a directory of this session, not to the
+    user's cache: every session starts cold, as on a fresh machine."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path_factory.mktemp("compiled")))
+    yield
+    mp.undo()
+
+
 @pytest.fixture(scope="session")
 def train():
     """The BR232 locomotive + loaded Gondola wagon of the paper."""

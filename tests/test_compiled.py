@@ -1,0 +1,119 @@
+"""The model as compiled C code (rail_ocp.compiled): the same numbers as CasADi's
+interpreted model, a cache that is reused and checked, and a clean fallback where no
+compiler works."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+
+import numpy as np
+import pytest
+from test_real_lines import _first_km
+
+from rail_ocp import compiled as comp
+from rail_ocp.consist import load_consist
+from rail_ocp.model import ModelOptions, TrainModel
+from rail_ocp.scenario import load_route
+from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, SimulationError, simulate_feedback
+
+needs_cc = pytest.mark.skipif(comp.compiler() is None, reason="no C compiler")
+
+
+def _model(wagons: int = 1) -> TrainModel:
+    route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 4000.0)
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=wagons), route, ModelOptions(yaw=False)
+    )
+    if not model.geometry._bernstein_works:
+        pytest.skip("this CasADi evaluates the Bernstein tables wrongly: no custom Jacobian to compile")
+    assert model.ode_integrator is not model.ode_brake  # the profiles are tables here
+    return model
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path))
+    return tmp_path
+
+
+@needs_cc
+def test_compiled_model_and_jacobian_equal_the_interpreted(cache):
+    model = _model(wagons=3)
+    fast = model.ode_compiled
+    assert fast is not None and fast.class_name() == "External"
+    assert len(list(cache.glob("ode_integrator_*.so"))) == 1
+    slow = model.ode_integrator
+    jac_fast, jac_slow = fast.jacobian(), slow.jacobian()
+    rng = np.random.default_rng(7)
+    for front in (300.0, 1500.0, 2600.0, 3700.0):
+        x = model.initial_state(front) + 1e-3 * rng.standard_normal(model.nx)
+        x[model.slices()["v"]] += 12.0 + rng.standard_normal()
+        args = [x, 900.0 * rng.random(), 5e4 * rng.random(), model.p0]
+        expected = np.array(slow(*args))
+        np.testing.assert_allclose(
+            np.array(fast(*args)), expected, rtol=1e-13, atol=1e-13 * np.abs(expected).max()
+        )
+        for got, want in zip(jac_fast(*args, expected), jac_slow(*args, expected), strict=True):
+            want = np.array(want)
+            np.testing.assert_allclose(
+                np.array(got), want, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(want).max())
+            )
+
+
+@needs_cc
+def test_feedback_is_the_same_with_compiled_code(cache):
+    model = _model()
+    fb = FeedbackSettings(gain_V_per_mps=1000.0)
+    fast = simulate_feedback(model, fb, settings=IntegratorSettings(compile=True))
+    slow = simulate_feedback(model, fb, settings=IntegratorSettings(compile=False))
+    assert fast.states.shape == slow.states.shape
+    scale = np.abs(slow.states).max(axis=1, keepdims=True) + 1e-12
+    assert np.abs(fast.states - slow.states).max() / scale.min() < 1e-6
+    assert fast.finish_time_s == pytest.approx(slow.finish_time_s, abs=1e-6)
+
+
+@needs_cc
+def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog):
+    model = _model()
+    check = [model.initial_state(), np.array(500.0), np.array(0.0), model.p0]
+    assert comp.compiled(model.ode_integrator, check) is not None
+    (library,) = cache.glob("ode_integrator_*.so")
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("compiled again although the library is cached")
+
+    monkeypatch.setattr(subprocess, "run", no_compiler)
+    assert comp.compiled(model.ode_integrator, check) is not None  # from the cache
+    library.write_bytes(b"not a shared library")
+    monkeypatch.undo()
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
+        fast = comp.compiled(model.ode_integrator, check)  # detected, deleted, built again
+    assert "deleting it" in caplog.text
+    assert fast is not None and library.stat().st_size > 1000
+    np.testing.assert_array_equal(np.array(fast(*check)), np.array(model.ode_integrator(*check)))
+
+
+def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
+    model = _model()
+    monkeypatch.setenv("CC", "false")  # a compiler that always fails
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
+        assert model.ode_compiled is None
+    assert "compiling ode_integrator with" in caplog.text and "failed" in caplog.text
+    assert list(cache.iterdir()) == []  # neither a library nor the build directory is left
+    fb = FeedbackSettings(gain_V_per_mps=1000.0)
+    sol = simulate_feedback(model, fb)  # compile=None: the interpreted model
+    assert sol.finish_time_s > 0
+    with pytest.raises(SimulationError, match="could not be compiled"):
+        simulate_feedback(model, fb, settings=IntegratorSettings(compile=True))
+
+
+def test_empty_cc_switches_compiling_off(monkeypatch):
+    monkeypatch.setenv("CC", "")
+    assert comp.compiler() is None
+    monkeypatch.setenv("CC", "/nonexistent/cc -O2")
+    assert comp.compiler() is None
+    if comp.shutil.which("gcc"):
+        monkeypatch.setenv("CC", "gcc -O2")
+        assert comp.compiler() == ["gcc", "-O2"]
