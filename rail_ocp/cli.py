@@ -37,6 +37,14 @@ TrainOpt = Annotated[str, typer.Option("--train", "-t", help="Train name or path
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Directory for the CSV, JSON and PNG files.")]
 PlotOpt = Annotated[bool, typer.Option("--plot/--no-plot", help="Also write PNG figures.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
+CompileOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--compile/--no-compile",
+        help="Integrate the model as compiled C code (cached on disk; needs a C compiler, CC). "
+        "Default: on real lines where a compiler is found.",
+    ),
+]
 DtOpt = Annotated[
     float | None,
     typer.Option("--dt", help="Output interval [s]; default 0.01 s (G-scale), 1 s (full-scale lines)."),
@@ -179,6 +187,7 @@ def forward(
     voltage: Annotated[float, typer.Option("--voltage", "-V", help="Constant track voltage [V].")] = 5.6,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
+    compile: CompileOpt = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -191,7 +200,7 @@ def forward(
     lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
     if not lo <= voltage <= hi:
         raise SettingsError(f"--voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
-    sol = simulate_forward(model, voltage, settings=IntegratorSettings(dt_s=dt))
+    sol = simulate_forward(model, voltage, settings=IntegratorSettings(dt_s=dt, compile=compile))
     _write(sol, out, "forward", plot, quiet)
 
 
@@ -213,6 +222,7 @@ def feedback(
     ] = True,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
+    compile: CompileOpt = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -225,7 +235,7 @@ def feedback(
     )
     _check_out(out)
     model = _model(route, train, wagons, load, fidelity)
-    sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt))
+    sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
     extra = _loop_checks(model, sol, gain)
     _write(sol, out, "feedback", plot, quiet, extra)
 
@@ -333,6 +343,7 @@ def inverse(
     max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
+    compile: CompileOpt = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -347,7 +358,11 @@ def inverse(
     )
     model = _model(route, train, wagons, load, fidelity)
     result = solve_inverse(
-        model, _reference(sigma, v_des, profile, tracking), col, ipopt, output=IntegratorSettings(dt_s=dt)
+        model,
+        _reference(sigma, v_des, profile, tracking),
+        col,
+        ipopt,
+        output=IntegratorSettings(dt_s=dt, compile=compile),
     )
     _write(result.roundtrip, out, "inverse", plot, quiet)
     if not quiet:
@@ -381,6 +396,7 @@ def compare(
     max_iter: IterOpt = None,
     out: OutOpt = Path("results"),
     dt: DtOpt = None,
+    compile: CompileOpt = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -397,7 +413,11 @@ def compare(
     )
     fb = FeedbackSettings(gain_V_per_mps=gain, reference=_reference(sigma, v_des, "auto", "speed"))
     cmp = run_compare(
-        _model(route, train, wagons, load, fidelity), fb, col, ipopt, IntegratorSettings(dt_s=dt)
+        _model(route, train, wagons, load, fidelity),
+        fb,
+        col,
+        ipopt,
+        IntegratorSettings(dt_s=dt, compile=compile),
     )
     frame = compare_frame(cmp)
     if plot:

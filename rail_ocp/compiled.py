@@ -129,7 +129,10 @@ def _build(fun: ca.Function, cc: list[str], folder: Path, library: Path) -> bool
             )
             if run.returncode != 0:
                 tail = (run.stderr or run.stdout).strip().splitlines()[-3:]
-                log.warning("compiling %s with %s failed: %s", fun.name(), cc[0], " | ".join(tail))
+                log.warning(
+                    "compiling %s with %s failed (exit status %d)%s",
+                    fun.name(), cc[0], run.returncode, ": " + " | ".join(tail) if tail else "",
+                )  # fmt: skip
                 return False
             os.replace(target, library)
     except (OSError, subprocess.SubprocessError) as exc:

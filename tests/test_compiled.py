@@ -117,3 +117,24 @@ def test_empty_cc_switches_compiling_off(monkeypatch):
     if comp.shutil.which("gcc"):
         monkeypatch.setenv("CC", "gcc -O2")
         assert comp.compiler() == ["gcc", "-O2"]
+
+
+def test_cli_compile_without_a_compiler_is_one_error_and_touches_nothing(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from rail_ocp.cli import app
+
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", "false")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "feedback.csv").write_text("an earlier result\n")
+    result = CliRunner().invoke(app, ["feedback", "--compile", "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    # the log's warning says why, then the one error line
+    warning, error = result.stderr.strip().splitlines()
+    assert warning == "compiling ode_brake with false failed (exit status 1)"
+    assert error.startswith("error: compile=True, but the model could not be compiled")
+    assert "Traceback" not in result.output
+    assert [p.name for p in out.iterdir()] == ["feedback.csv"]
+    assert (out / "feedback.csv").read_text() == "an earlier result\n"
