@@ -22,8 +22,12 @@ route's length) and the line once with 1, 10 and 40 wagons (growth with the trai
 longer routes are built in memory as :class:`rail_ocp.scenario.Route`: the track's
 gradients, curvatures and speed limits repeated, each copy shifted by the track length,
 one section per copy, no stop between the copies, the finish when the front reaches the
-end of the last copy. One untimed warm-up, then ``--runs`` rounds with every
-configuration once per round (so that all see the same machine load); medians.
+end of the last copy. One untimed warm-up, then a first run of every configuration with
+an empty cache of compiled models (``rail_ocp.compiled``: the compilation included, as on
+a fresh machine), then ``--runs`` rounds with every configuration twice per round, from
+the cache and interpreted (``IntegratorSettings(compile=False)``), alternately and in
+swapped order, so that all see the same machine load; medians, and the median ratio of
+the two runs of a round.
 
 Then the exact inverse, ``solve_inverse(model)`` with its defaults on a full-scale line
 (Radau intervals of about 1 s and degree 2 in windows by position: each the stretch the
@@ -37,8 +41,10 @@ over (growth with the route), the 40-wagon ``point`` train (which rolls back on 
 gradient), and 10 wagons in 200 s windows (not the default: what the longer horizon
 buys in tracking, and what it costs).
 ``--inverse-cases`` picks a subset; ``--rerun-inverse CASE ...`` reruns cases and
-replaces them in an existing report. Before the inverse, the 40-wagon train once at
-``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``).
+replaces them in an existing report. Before the inverse, the 40-wagon train at
+``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``): compiling
+included, from the cache, and interpreted. The inverse cases share the cache, so they
+compile only models the feedback runs did not (the 1-wagon train on the longer lines).
 
 Writes ``<out>/real_line.json`` and prints a table.
 """
@@ -54,6 +60,7 @@ import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -62,6 +69,7 @@ from typing import Any
 import casadi
 from _common import cpu_model, git_state
 
+from rail_ocp.compiled import compiler
 from rail_ocp.consist import load_consist
 from rail_ocp.line_report import DEFAULT_GAIN_V_PER_MPS
 from rail_ocp.model import ModelOptions, TrainModel
@@ -119,11 +127,14 @@ def repeated_route(route: Route, copies: int) -> Route:
     )
 
 
-def run_feedback(copies: int, wagons: int, fidelity: str = "vehicle") -> dict[str, Any]:
+def run_feedback(
+    copies: int, wagons: int, fidelity: str = "vehicle", compile: bool | None = None
+) -> dict[str, Any]:
     """One timed model build and feedback IS. If CVODES fails with the default settings
     (it does for short trains at this gain, see the JSON), the failure is recorded and the
     run is timed again with 200 s integration chunks, which avoid it. ``multibody`` carries
-    yaw states, as ``railocp feedback --fidelity multibody`` does."""
+    yaw states, as ``railocp feedback --fidelity multibody`` does. ``compile``: as
+    ``IntegratorSettings.compile`` (``None``, the default, compiles on this line)."""
     t0 = time.perf_counter()
     train = load_consist(TRAIN, wagons=wagons, load="loaded", fidelity=fidelity)
     route = repeated_route(load_route(LINE), copies)
@@ -132,16 +143,19 @@ def run_feedback(copies: int, wagons: int, fidelity: str = "vehicle") -> dict[st
     build = t1 - t0
     fb = FeedbackSettings(gain_V_per_mps=GAIN, reference=ReferenceSettings(profile="auto"))
     failure = None
+    settings = IntegratorSettings(compile=compile)
     try:
-        sol = simulate_feedback(model, fb)
+        sol = simulate_feedback(model, fb, settings=settings)
     except SimulationError as exc:
         failure = {"error": " ".join(str(exc).split()), "failed_after_s": time.perf_counter() - t1}
         t1 = time.perf_counter()
-        sol = simulate_feedback(model, fb, settings=WORKAROUND)
+        settings = replace(WORKAROUND, compile=compile)
+        sol = simulate_feedback(model, fb, settings=settings)
     t2 = time.perf_counter()
     return {
         "default_settings_failure": failure,
-        "settings": "IntegratorSettings()" if failure is None else repr(WORKAROUND),
+        "settings": repr(settings),
+        "compiled": model.__dict__.get("ode_compiled") is not None,
         "build_s": build,
         "simulation_s": t2 - t1,
         "total_s": build + (t2 - t1),
@@ -322,24 +336,45 @@ def main() -> None:
         return
 
     load_before = os.getloadavg()
-    run_feedback(1, 1)  # warm-up: plugin loading, first integrator
+    # A cache of compiled models of this run only, so that the first runs below pay the
+    # compilation as on a fresh machine (rail_ocp.compiled).
+    os.environ.setdefault("RAIL_OCP_CACHE_DIR", tempfile.mkdtemp(prefix="rail_ocp_bench_"))
+    run_feedback(1, 1, compile=False)  # warm-up: plugin loading, first integrator
+    first = {}  # cold cache: the compilation included
+    for name, (copies, wagons) in CONFIGS.items():
+        first[name] = run_feedback(copies, wagons)
+        print(f"first run {name}: simulation {first[name]['simulation_s']:.2f} s (compiling included)",
+              file=sys.stderr)  # fmt: skip
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in CONFIGS}
+    interpreted: dict[str, list[dict[str, Any]]] = {name: [] for name in CONFIGS}
     for i in range(args.runs):
         for name, (copies, wagons) in CONFIGS.items():
-            runs[name].append(run_feedback(copies, wagons))
-            r = runs[name][-1]
-            print(f"round {i + 1}/{args.runs} {name}: build {r['build_s']:.2f} s, simulation {r['simulation_s']:.2f} s",
-                  file=sys.stderr)  # fmt: skip
-    # The multibody fidelity on the line, once (it takes tens of seconds).
+            # compiled (from the cache) and interpreted alternately, the order swapped each round
+            for mode in (None, False) if i % 2 == 0 else (False, None):
+                (runs if mode is None else interpreted)[name].append(
+                    run_feedback(copies, wagons, compile=mode)
+                )
+            r, q = runs[name][-1], interpreted[name][-1]
+            print(f"round {i + 1}/{args.runs} {name}: build {r['build_s']:.2f} s, simulation {r['simulation_s']:.2f} s"
+                  f" (interpreted {q['simulation_s']:.2f} s)", file=sys.stderr)  # fmt: skip
+    # The multibody fidelity on the line (tens of seconds): compiling included, from the
+    # cache, and interpreted.
     multibody = {}
     if not args.skip_multibody:
         print("feedback, multibody, 40 wagons ...", file=sys.stderr)
-        multibody = run_feedback(1, 40, "multibody")
-        print(
-            f"  simulation {multibody['simulation_s']:.1f} s, {multibody['states']} states", file=sys.stderr
-        )
+        for key, mode in (("first_run", None), ("cached", None), ("interpreted", False)):
+            multibody[key] = run_feedback(1, 40, "multibody", compile=mode)
+            print(f"  {key}: simulation {multibody[key]['simulation_s']:.1f} s, {multibody[key]['states']} states",
+                  file=sys.stderr)  # fmt: skip
     load_mid = os.getloadavg()
     feedback = {name: summarise(rs) for name, rs in runs.items()}
+    feedback_interpreted = {name: summarise(rs) for name, rs in interpreted.items()}
+    for name, res in feedback.items():
+        res["first_run_simulation_s"] = first[name]["simulation_s"]
+        res["interpreted_median_simulation_s"] = feedback_interpreted[name]["median_simulation_s"]
+        res["ratio_simulation_compiled_to_interpreted"] = statistics.median(
+            r["simulation_s"] / q["simulation_s"] for r, q in zip(runs[name], interpreted[name], strict=True)
+        )
     base = feedback["x1, 40 wagons"]
     for res in feedback.values():
         res["ratio_simulation_to_x1_40"] = res["median_simulation_s"] / base["median_simulation_s"]
@@ -364,14 +399,16 @@ def main() -> None:
             "feedback_fidelity": "vehicle (no yaw states)",
             "gain_V_per_mps": GAIN,
             "reference": "auto (90 % of the speed limit, acceleration and braking curves)",
-            "integrator": "IntegratorSettings() defaults: 1 s output, Adams-Moulton, rtol 1e-5 and atol 1e-4 of the softest link's deflection under 1 % of the weight, on full-scale lines",
+            "integrator": "IntegratorSettings() defaults: 1 s output, Adams-Moulton, rtol 1e-5 and atol 1e-4 of the softest link's deflection under 1 % of the weight, the model as compiled C code, on full-scale lines",
             "inverse_collocation": "CollocationSettings() defaults: about 1 s intervals, degree 2, windows by position (the warm start's 50 s, free duration) overlapping by 15 s",
             "inverse_ipopt": "IpoptSettings() defaults on full-scale lines: AMD ordering, mu_init 1e-6, tol 1e-5, 500 iterations per window; warm start feedback IS at K = 2000",
             "inverse_timeout_s": args.inverse_timeout,
         },
         "runs": args.runs,
         "feedback": feedback,
+        "feedback_interpreted": feedback_interpreted,
         "feedback_multibody_40_wagons": multibody,
+        "compiler": compiler(),
         "inverse": inverse,
         "load_average_1_5_15min": {
             "before": load_before,
@@ -390,13 +427,15 @@ def main() -> None:
     path.write_text(json.dumps(report, indent=2) + "\n")
 
     print(f"\nfeedback IS, K = {GAIN:g}, vehicle fidelity; medians of {args.runs} runs")
-    head = f"{'configuration':<16}{'km':>7}{'states':>8}{'journey [s]':>13}{'build [s]':>11}{'sim [s]':>9}{'total [s]':>11}{'sim ratio':>11}{'sim s/km':>10}"
+    head = f"{'configuration':<16}{'km':>7}{'states':>8}{'journey [s]':>13}{'build [s]':>11}{'sim [s]':>9}{'total [s]':>11}{'sim ratio':>11}{'sim s/km':>10}{'first [s]':>11}{'interp [s]':>12}{'c/i':>6}"
     print(head)
     for name, r in feedback.items():
         print(
             f"{name:<16}{r['route_length_m'] / 1e3:7.1f}{r['states']:8d}{r['journey_time_s']:13.0f}"
             f"{r['median_build_s']:11.3f}{r['median_simulation_s']:9.3f}{r['median_total_s']:11.3f}"
             f"{r['ratio_simulation_to_x1_40']:11.2f}{r['simulation_s_per_km']:10.4f}"
+            f"{r['first_run_simulation_s']:11.2f}{r['interpreted_median_simulation_s']:12.3f}"
+            f"{r['ratio_simulation_compiled_to_interpreted']:6.2f}"
             + ("  (*)" if r["default_settings_failed_runs"] else "")
         )
     for name, r in feedback.items():
