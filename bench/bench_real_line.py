@@ -23,8 +23,8 @@ longer routes are built in memory as :class:`rail_ocp.scenario.Route`: the track
 gradients, curvatures and speed limits repeated, each copy shifted by the track length,
 one section per copy, no stop between the copies, the finish when the front reaches the
 end of the last copy. One untimed warm-up, then a first run of every configuration with
-an empty cache of compiled models (``rail_ocp.compiled``: the compilation included, as on
-a fresh machine), then ``--runs`` rounds with every configuration twice per round, from
+an empty cache of compiled models (``rail_ocp.compiled``, with ``RAIL_OCP_COMPILE=wait``:
+the compilation included, where by default it would run in the background), then ``--runs`` rounds with every configuration twice per round, from
 the cache and interpreted (``IntegratorSettings(compile=False)``), alternately and in
 swapped order, so that all see the same machine load; medians, and the median ratio of
 the two runs of a round.
@@ -155,7 +155,7 @@ def run_feedback(
     return {
         "default_settings_failure": failure,
         "settings": repr(settings),
-        "compiled": model.__dict__.get("ode_compiled") is not None,
+        "compiled": "ode_compiled" in model.__dict__ and model.ode_compiled.loaded is not None,
         "build_s": build,
         "simulation_s": t2 - t1,
         "total_s": build + (t2 - t1),
@@ -339,6 +339,7 @@ def main() -> None:
     # A cache of compiled models of this run only, so that the first runs below pay the
     # compilation as on a fresh machine (rail_ocp.compiled).
     os.environ.setdefault("RAIL_OCP_CACHE_DIR", tempfile.mkdtemp(prefix="rail_ocp_bench_"))
+    os.environ["RAIL_OCP_COMPILE"] = "wait"  # the first runs wait for the compiler: its cost
     run_feedback(1, 1, compile=False)  # warm-up: plugin loading, first integrator
     first = {}  # cold cache: the compilation included
     for name, (copies, wagons) in CONFIGS.items():

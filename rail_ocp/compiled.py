@@ -21,6 +21,7 @@ import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,7 +29,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["cache_dir", "compiled", "compiler"]
+__all__ = ["Compiled", "cache_dir", "compiled", "compiler"]
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +57,9 @@ def compiler() -> list[str] | None:
     return [found] if found else None
 
 
-def compiled(fun: ca.Function, check_inputs: list[np.ndarray]) -> ca.Function | None:
-    """``fun`` and its Jacobian as compiled C code, from the cache or compiled now.
+class Compiled:
+    """A function's compiled library in the cache: where it is, or will be, and the
+    function loaded from it.
 
     Parameters
     ----------
@@ -66,31 +68,91 @@ def compiled(fun: ca.Function, check_inputs: list[np.ndarray]) -> ca.Function | 
         has one) goes into the same library, where CasADi's ``external`` finds it.
     check_inputs
         Inputs at which the compiled function and its Jacobian must reproduce ``fun``'s
-        (to 1e-10 relative) before they are used: a library that does not (a stale or damaged cache entry) is
-        deleted.
-
-    Returns
-    -------
-    The compiled function, or ``None`` where no C compiler is found, it fails, or the
-    cache cannot be written. A cached library that does not load or does not reproduce
-    ``fun`` is deleted and built again.
+        (to 1e-10 relative) before they are used: a library that does not (a stale or
+        damaged cache entry) is deleted.
     """
-    cc = compiler()
-    if cc is None:
-        log.info("no C compiler found (set CC): %s is interpreted by CasADi", fun.name())
-        return None
-    key = hashlib.sha256()
-    for part in (ca.__version__, " ".join(cc + list(FLAGS)), fun.serialize()):
-        key.update(part.encode())
-    folder = cache_dir()
-    library = folder / f"{fun.name()}_{key.hexdigest()[:32]}.so"
-    cached = library.exists()
-    if not cached and not _build(fun, cc, folder, library):
-        return None
-    ext = _load(fun, library, check_inputs)
-    if ext is None and cached and _build(fun, cc, folder, library):  # a damaged cache entry
-        ext = _load(fun, library, check_inputs)
-    return ext
+
+    def __init__(self, fun: ca.Function, check_inputs: list[np.ndarray]) -> None:
+        self.fun = fun
+        self.check_inputs = check_inputs
+        self._library: Path | None = None  # found on first use: hashing costs 0.05-0.3 s
+        self._loaded: ca.Function | None = None
+        self._failed = False  # the compiler failed on it in this process
+
+    @property
+    def loaded(self) -> ca.Function | None:
+        """The compiled function if this process has loaded it, else ``None``."""
+        return self._loaded
+
+    def get(self, background: bool = False) -> ca.Function | None:
+        """The compiled function: from the cache, or compiled now.
+
+        ``background``: where the library is not in the cache yet, compile it in a
+        detached process for later calls and runs, and return ``None`` at once instead of
+        waiting for the compiler. ``None`` also where no C compiler is found, it fails, or
+        the cache cannot be written. A cached library that does not load or does not
+        reproduce ``fun`` is deleted and built again.
+        """
+        if self._loaded is not None or self._failed:
+            return self._loaded
+        cc = compiler()
+        if cc is None:
+            log.info("no C compiler found (set CC): %s is interpreted by CasADi", self.fun.name())
+            return None
+        if self._library is None:
+            key = hashlib.sha256()
+            for part in (ca.__version__, " ".join(cc + list(FLAGS)), self.fun.serialize()):
+                key.update(part.encode())
+            self._library = cache_dir() / f"{self.fun.name()}_{key.hexdigest()[:32]}.so"
+        library = self._library
+        if library.exists():
+            self._loaded = _load(self.fun, library, self.check_inputs)
+            if self._loaded is not None:
+                return self._loaded
+        if background:
+            _build_in_background(self.fun, cc, library)
+            return None
+        if _build(self.fun, cc, library.parent, library):
+            self._loaded = _load(self.fun, library, self.check_inputs)
+        self._failed = self._loaded is None
+        return self._loaded
+
+
+def compiled(
+    fun: ca.Function, check_inputs: list[np.ndarray], background: bool = False
+) -> ca.Function | None:
+    """``Compiled(fun, check_inputs).get(background)``: the compiled function or ``None``."""
+    return Compiled(fun, check_inputs).get(background)
+
+
+def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> None:
+    """Start ``python -m rail_ocp.compiled`` on the serialized ``fun``, detached, unless a
+    build of the same library is already running (a lock file younger than the compile
+    timeout)."""
+    lock = library.with_name(f".{library.stem}.lock")
+    source = library.with_name(f".{library.stem}.casadi")
+    try:
+        library.parent.mkdir(parents=True, exist_ok=True)
+        if lock.exists() and time.time() - lock.stat().st_mtime < COMPILE_TIMEOUT_S:
+            log.info("%s is being compiled in the background; interpreted for now", fun.name())
+            return
+        lock.unlink(missing_ok=True)
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        fun.save(str(source))
+        subprocess.Popen(
+            [sys.executable, "-m", "rail_ocp.compiled", str(source), str(library), str(lock), *cc],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    except OSError as exc:
+        log.warning("cannot compile %s in the background into %s: %s", fun.name(), library.parent, exc)
+        return
+    log.info(
+        "compiling %s in the background into %s (5-30 s); this run interprets it, later ones load it",
+        fun.name(), library.parent,
+    )  # fmt: skip
 
 
 def _load(fun: ca.Function, library: Path, check_inputs: list[np.ndarray]) -> ca.Function | None:
@@ -153,3 +215,18 @@ def _agrees(ext: ca.Function, fun: ca.Function, inputs: list[np.ndarray]) -> boo
         if not np.allclose(a, b, rtol=1e-10, atol=1e-10 * max(1.0, float(np.abs(b).max(initial=0.0)))):
             return False
     return True
+
+
+def _main(argv: list[str]) -> int:
+    """The background build: ``python -m rail_ocp.compiled SOURCE LIBRARY LOCK CC...``."""
+    source, library, lock, *cc = argv
+    try:
+        fun = ca.Function.load(source)
+        return 0 if _build(fun, cc, Path(library).parent, Path(library)) else 1
+    finally:
+        Path(source).unlink(missing_ok=True)
+        Path(lock).unlink(missing_ok=True)
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main(sys.argv[1:]))

@@ -37,6 +37,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from rail_ocp.compiled import Compiled
 from rail_ocp.route import RouteGeometry
 from rail_ocp.scenario import Route, Train
 
@@ -178,12 +179,11 @@ class TrainModel:
         return ca.Function("ode_integrator", ins, [rhs], names, ["xdot"], opts)
 
     @cached_property
-    def ode_compiled(self) -> ca.Function | None:
-        """:attr:`ode_integrator` and its Jacobian as compiled C code, or ``None`` where no C
-        compiler is found or it fails (see :mod:`rail_ocp.compiled`: built once per model
-        and kept in a cache on disk). The same values and Jacobian to rounding."""
-        from rail_ocp.compiled import compiled
-
+    def ode_compiled(self) -> Compiled:
+        """:attr:`ode_integrator` and its Jacobian as compiled C code
+        (:class:`rail_ocp.compiled.Compiled`: ``ode_compiled.get()`` is the function, or
+        ``None`` where it cannot be compiled; built once per model and kept in a cache on
+        disk). The same values and Jacobian to rounding."""
         # a check point away from rest, so that every term of the model is exercised
         x = self.initial_state()
         x[self.slices()["v"]] = 10.0
@@ -192,9 +192,8 @@ class TrainModel:
             if name in self.slices():
                 x[self.slices()[name]] += 0.01
         u = 0.5 * (self.train.voltage_min_V + self.train.voltage_max_V)
-        return compiled(
-            self.ode_integrator, [x, np.array(u), np.array(0.1 * self.train.brake_max_force_N), self.p0]
-        )
+        brake = 0.1 * self.train.brake_max_force_N
+        return Compiled(self.ode_integrator, [x, np.array(u), np.array(brake), self.p0])
 
     @property
     def nx(self) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -74,12 +75,16 @@ class IntegratorSettings:
         2,733, speeds within 0.5 mm/s and coupler forces within 0.7 kN of BDF's.
     compile
         Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_compiled`, built
-        once per model and cached on disk; the same values to rounding). ``None``: where
-        the model reads profile tables (real lines) and a C compiler is found, else the
-        interpreted model; ``True``: always, and an error if it cannot be compiled;
-        ``False``: never. On CH_StGallen_Wil with 40 wagons the feedback IS takes 1.0 s
-        instead of 1.9 s (right-hand side 20 instead of 50 us, Jacobian 67 instead of
-        135 us); compiling takes 5-6 s the first time.
+        once per model and cached on disk; the same values to rounding). ``True``: always,
+        waiting for the compiler if the library is not in the cache, and an error if it
+        cannot be compiled; ``False``: never. ``None``: where the model reads profile
+        tables (real lines), as ``$RAIL_OCP_COMPILE`` says: ``background`` (the default)
+        uses the library if it is in the cache and otherwise compiles it in a detached
+        process for later runs while this one interprets the model; ``wait`` compiles it
+        first; ``off`` never. Without a C compiler, or if it fails, the interpreted model.
+        On CH_StGallen_Wil with 40 wagons the feedback IS takes 1.1 s instead of 1.7 s
+        (right-hand side 12-20 instead of 45-50 us, Jacobian 38-67 instead of 135 us);
+        compiling takes 5-7 s.
     """
 
     dt_s: float | None = None
@@ -271,16 +276,22 @@ def _run(
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
     """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_integrator`
     (which is :attr:`TrainModel.ode_brake` itself on a route without tables)."""
-    wanted = settings.compile if settings.compile is not None else model.ode_integrator is not model.ode_brake
-    if not wanted:
+    mode = os.environ.get("RAIL_OCP_COMPILE", "background")
+    if mode not in ("background", "wait", "off"):
+        raise SettingsError(f"RAIL_OCP_COMPILE must be 'background', 'wait' or 'off', got {mode!r}")
+    if settings.compile is None:
+        if mode == "off" or model.ode_integrator is model.ode_brake:
+            return model.ode_integrator
+        return model.ode_compiled.get(background=mode == "background") or model.ode_integrator
+    if not settings.compile:
         return model.ode_integrator
-    fast = model.ode_compiled
-    if fast is None and settings.compile:
+    fast = model.ode_compiled.get()
+    if fast is None:
         raise SimulationError(
             "compile=True, but the model could not be compiled (no C compiler, or it failed: "
             "see the log); set CC to a C compiler, or leave compile at None"
         )
-    return fast if fast is not None else model.ode_integrator
+    return fast
 
 
 def _in_pieces(

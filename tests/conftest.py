@@ -24,9 +24,12 @@ FEEDBACK_GAIN_V_PER_MPS = 500.0
 @pytest.fixture(scope="session", autouse=True)
 def compiled_code_cache(tmp_path_factory):
     """Compiled models (rail_ocp.compiled) go to a directory of this session, not to the
-    user's cache: every session starts cold, as on a fresh machine."""
+    user's cache: every session starts cold, as on a fresh machine. Runs wait for the
+    compiler instead of leaving it working in the background (the default outside the
+    tests), so that no compiler outlives the session and every run is the same."""
     mp = pytest.MonkeyPatch()
     mp.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path_factory.mktemp("compiled")))
+    mp.setenv("RAIL_OCP_COMPILE", "wait")
     yield
     mp.undo()
 

@@ -13,6 +13,7 @@ from test_real_lines import _first_km
 
 from rail_ocp import compiled as comp
 from rail_ocp.consist import load_consist
+from rail_ocp.errors import SettingsError
 from rail_ocp.model import ModelOptions, TrainModel
 from rail_ocp.scenario import load_route
 from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, SimulationError, simulate_feedback
@@ -40,7 +41,7 @@ def cache(tmp_path, monkeypatch):
 @needs_cc
 def test_compiled_model_and_jacobian_equal_the_interpreted(cache):
     model = _model(wagons=3)
-    fast = model.ode_compiled
+    fast = model.ode_compiled.get()
     assert fast is not None and fast.class_name() == "External"
     assert len(list(cache.glob("ode_integrator_*.so"))) == 1
     slow = model.ode_integrator
@@ -99,7 +100,7 @@ def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
     model = _model()
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
     with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
-        assert model.ode_compiled is None
+        assert model.ode_compiled.get() is None
     assert "compiling ode_integrator with" in caplog.text and "failed" in caplog.text
     assert list(cache.iterdir()) == []  # neither a library nor the build directory is left
     fb = FeedbackSettings(gain_V_per_mps=1000.0)
@@ -107,6 +108,38 @@ def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
     assert sol.finish_time_s > 0
     with pytest.raises(SimulationError, match="could not be compiled"):
         simulate_feedback(model, fb, settings=IntegratorSettings(compile=True))
+
+
+@needs_cc
+def test_background_compile_serves_the_next_run(cache, monkeypatch):
+    """``RAIL_OCP_COMPILE=background`` (the default outside the tests): a run whose model
+    is not in the cache interprets it and leaves the compiler working in a detached
+    process; the next model of the same train and line loads the library."""
+    import time
+
+    monkeypatch.setenv("RAIL_OCP_COMPILE", "background")
+    fb = FeedbackSettings(gain_V_per_mps=1000.0)
+    first_model = _model()
+    first = simulate_feedback(first_model, fb)
+    assert first_model.ode_compiled.loaded is None  # interpreted this time
+    assert list(cache.glob(".ode_integrator_*.lock")) and list(cache.glob(".ode_integrator_*.casadi"))
+    deadline = time.monotonic() + 120.0
+    while not list(cache.glob("ode_integrator_*.so")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    while list(cache.glob(".ode_integrator_*")) and time.monotonic() < deadline:
+        time.sleep(0.2)  # the build's lock and serialized function are removed after it
+    assert [p.name for p in cache.iterdir() if p.name.startswith(".")] == []
+    model = _model()
+    second = simulate_feedback(model, fb)
+    assert model.ode_compiled.loaded is not None and model.ode_compiled.loaded.class_name() == "External"
+    np.testing.assert_allclose(second.states, first.states, rtol=0, atol=1e-6)
+
+
+def test_compile_mode_from_the_environment_is_checked(monkeypatch):
+    monkeypatch.setenv("RAIL_OCP_COMPILE", "sometimes")
+    model = _model()
+    with pytest.raises(SettingsError, match="RAIL_OCP_COMPILE"):
+        simulate_feedback(model, FeedbackSettings())
 
 
 def test_empty_cc_switches_compiling_off(monkeypatch):
