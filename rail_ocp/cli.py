@@ -41,8 +41,9 @@ CompileOpt = Annotated[
     bool | None,
     typer.Option(
         "--compile/--no-compile",
-        help="Integrate the model as compiled C code (cached on disk; needs a C compiler, CC). "
-        "Default: on real lines where a compiler is found.",
+        help="Integrate the model as compiled C code (cached on disk; needs a C compiler, CC); "
+        "--compile waits for the compiler. Default: on real lines, from the cache, the first "
+        "run compiling in the background (RAIL_OCP_COMPILE=wait|off changes that).",
     ),
 ]
 DtOpt = Annotated[
