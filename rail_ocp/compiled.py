@@ -31,7 +31,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["Compiled", "cache_dir", "compiled", "compiler"]
+__all__ = ["Compiled", "cache_dir", "compiler"]
 
 log = logging.getLogger(__name__)
 
@@ -118,13 +118,6 @@ class Compiled:
             self._loaded = _load(self.fun, library, self.check_inputs)
         self._failed = self._loaded is None
         return self._loaded
-
-
-def compiled(
-    fun: ca.Function, check_inputs: list[np.ndarray], background: bool = False
-) -> ca.Function | None:
-    """``Compiled(fun, check_inputs).get(background)``: the compiled function or ``None``."""
-    return Compiled(fun, check_inputs).get(background)
 
 
 def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> None:

@@ -78,19 +78,19 @@ def test_feedback_is_the_same_with_compiled_code(cache):
 def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog):
     model = _model()
     check = [model.initial_state(), np.array(500.0), np.array(0.0), model.p0]
-    assert comp.compiled(model.ode_integrator, check) is not None
+    assert comp.Compiled(model.ode_integrator, check).get() is not None
     (library,) = cache.glob("ode_integrator_*.so")
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again although the library is cached")
 
     monkeypatch.setattr(subprocess, "run", no_compiler)
-    assert comp.compiled(model.ode_integrator, check) is not None  # from the cache
+    assert comp.Compiled(model.ode_integrator, check).get() is not None  # from the cache
     library.write_bytes(b"not a shared library")
     monkeypatch.undo()
     monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
     with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
-        fast = comp.compiled(model.ode_integrator, check)  # detected, deleted, built again
+        fast = comp.Compiled(model.ode_integrator, check).get()  # detected, deleted, built again
     assert "deleting it" in caplog.text
     assert fast is not None and library.stat().st_size > 1000
     np.testing.assert_array_equal(np.array(fast(*check)), np.array(model.ode_integrator(*check)))
