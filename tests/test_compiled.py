@@ -21,10 +21,10 @@ from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, SimulationEr
 needs_cc = pytest.mark.skipif(comp.compiler() is None, reason="no C compiler")
 
 
-def _model(wagons: int = 1) -> TrainModel:
+def _model(wagons: int = 1, fidelity: str = "vehicle", yaw: bool = False) -> TrainModel:
     route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 4000.0)
     model = TrainModel(
-        load_consist("class232_freight", fidelity="vehicle", wagons=wagons), route, ModelOptions(yaw=False)
+        load_consist("class232_freight", fidelity=fidelity, wagons=wagons), route, ModelOptions(yaw=yaw)
     )
     if not model.geometry._bernstein_works:
         pytest.skip("this CasADi evaluates the Bernstein tables wrongly: no custom Jacobian to compile")
@@ -39,8 +39,9 @@ def cache(tmp_path, monkeypatch):
 
 
 @needs_cc
-def test_compiled_model_and_jacobian_equal_the_interpreted(cache):
-    model = _model(wagons=3)
+@pytest.mark.parametrize(("fidelity", "yaw"), [("vehicle", False), ("multibody", True)])
+def test_compiled_model_and_jacobian_equal_the_interpreted(cache, fidelity, yaw):
+    model = _model(wagons=3, fidelity=fidelity, yaw=yaw)
     fast = model.ode_compiled.get()
     assert fast is not None and fast.class_name() == "External"
     assert len(list(cache.glob("ode_integrator_*.so"))) == 1
