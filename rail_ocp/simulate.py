@@ -471,22 +471,24 @@ def simulate_voltage_history(
     voltage_V = np.asarray(voltage_V, dtype=float)
     lengths = np.diff(time_s)
     n_int = len(time_s) - 1
-    u = ca.SX.sym("u")
-    bk = ca.SX.sym("brake")
     b_int = np.zeros(n_int) if brake_N is None else np.asarray(brake_N, dtype=float)[:n_int]
-    if profile == "continuous":
+    continuous = profile == "continuous"
+    # SX around ode_brake, else MX around the function with its own Jacobian (see _run)
+    ode_fn = _ode_function(model, settings)
+    sym = ca.SX if ode_fn is model.ode_brake else ca.MX
+    u, bk, p_sym = sym.sym("u"), sym.sym("brake"), sym.sym("p", model.p.numel())
+    x = sym.sym("x", model.nx + continuous)
+    if continuous:
         # The voltage becomes a state with a piecewise-constant slope: exactly linear.
-        volt = ca.SX.sym("V")
-        x = ca.vertcat(model.x, volt)
-        ode = ca.vertcat(model.ode_brake(model.x, volt, bk, model.p), u)
+        ode = ca.vertcat(ode_fn(x[: model.nx], x[model.nx], bk, p_sym), u)
         u_int = np.diff(voltage_V) / lengths
         x0 = np.append(model.initial_state(), voltage_V[0])
     else:
-        x, ode = model.x, model.ode_brake(model.x, u, bk, model.p)
+        ode = ode_fn(x, u, bk, p_sym)
         u_int = voltage_V[:n_int]
         x0 = model.initial_state()
     # One integrator call per interval: CVODES restarts at every jump of the input.
-    dae = {"x": x, "p": ca.vertcat(model.p, u, bk), "ode": ode}
+    dae = {"x": x, "p": ca.vertcat(p_sym, u, bk), "ode": ode}
     opts = _cvodes_options(model, settings)
     integrators: dict[float, tuple[ca.Function, np.ndarray]] = {}  # one per interval length
     blocks = [x0.reshape(-1, 1)]

@@ -172,3 +172,26 @@ def test_cli_compile_without_a_compiler_is_one_error_and_touches_nothing(tmp_pat
     assert "Traceback" not in result.output
     assert [p.name for p in out.iterdir()] == ["feedback.csv"]
     assert (out / "feedback.csv").read_text() == "an earlier result\n"
+
+
+@pytest.mark.parametrize("compile", [True, False])
+def test_voltage_history_at_constant_voltage_is_the_forward_simulation(cache, compile):
+    """The round trip's integrator (``simulate_voltage_history``) hands CVODES the same
+    function as the forward simulation; a constant voltage, held piecewise or as the
+    continuous state, gives the forward run's speeds."""
+    from rail_ocp.simulate import simulate_forward, simulate_voltage_history
+
+    if compile and comp.compiler() is None:
+        pytest.skip("no C compiler")
+    model = _model()
+    settings = IntegratorSettings(compile=compile)
+    forward = simulate_forward(model, 600.0, settings=settings)
+    t = np.arange(0.0, forward.finish_time_s + 30.0, 1.0)
+    for profile, volts in (
+        ("piecewise_constant", np.full(t.size - 1, 600.0)),
+        ("continuous", np.full(t.size, 600.0)),
+    ):
+        history = simulate_voltage_history(model, t, volts, profile, settings=settings)
+        assert history.finish_time_s == pytest.approx(forward.finish_time_s, abs=1e-3)
+        speed = np.interp(forward.time_s, history.time_s, history.speed_mps)
+        assert np.abs(speed - forward.speed_mps).max() < 1e-3 * forward.speed_mps.max()
