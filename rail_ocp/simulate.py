@@ -217,18 +217,11 @@ def _run(
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
     ode_fn = _ode_function(model, settings)
-    if ode_fn is model.ode_brake:
-        ode = ca.substitute(model.ode_brake(model.x, voltage, brake, model.p), t, t + t0)
-        dae = {"x": model.x, "p": pall, "t": t, "ode": ode}
-    else:
-        # An MX graph around the call, so that CVODES's Jacobian is the one the function
-        # brings (see TrainModel.ode_integrator; 40 wagons on CH_StGallen_Wil: 1.99-2.15 s
-        # instead of 2.30-2.37 s in one process).
-        control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
-        x_mx, t_mx, p_mx = ca.MX.sym("x", model.nx), ca.MX.sym("t"), ca.MX.sym("p", pall.numel())
-        volt_mx, brake_mx = control(x_mx, t_mx, p_mx)
-        ode_mx = ode_fn(x_mx, volt_mx, brake_mx, p_mx[: model.p.numel()])
-        dae = {"x": x_mx, "p": p_mx, "t": t_mx, "ode": ode_mx}
+    sym = _symbol_type(model, ode_fn)
+    control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
+    x_s, t_s, p_s = sym.sym("x", model.nx), sym.sym("t"), sym.sym("p", pall.numel())
+    volt_s, brake_s = control(x_s, t_s, p_s)
+    dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])}
     opts = _cvodes_options(model, settings)
     integ = ca.integrator("train", "cvodes", dae, 0.0, grid, opts)
     finish_pos = ca.Function("finish_pos", [model.x], [model.body_positions_expr(model.x)[body]])
@@ -292,6 +285,14 @@ def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Functio
             "see the log); set CC to a C compiler, or leave compile at None"
         )
     return fast
+
+
+def _symbol_type(model: TrainModel, ode_fn: ca.Function) -> type:
+    """SX for :attr:`TrainModel.ode_brake` (inlined: CasADi's AD gives CVODES the
+    Jacobian), else MX: a graph around the call, so that CVODES's Jacobian is the one the
+    function brings (custom or compiled; 40 wagons on CH_StGallen_Wil: 1.99-2.15 s
+    instead of 2.30-2.37 s in one process, before compiling)."""
+    return ca.SX if ode_fn is model.ode_brake else ca.MX
 
 
 def _in_pieces(
@@ -473,9 +474,8 @@ def simulate_voltage_history(
     n_int = len(time_s) - 1
     b_int = np.zeros(n_int) if brake_N is None else np.asarray(brake_N, dtype=float)[:n_int]
     continuous = profile == "continuous"
-    # SX around ode_brake, else MX around the function with its own Jacobian (see _run)
     ode_fn = _ode_function(model, settings)
-    sym = ca.SX if ode_fn is model.ode_brake else ca.MX
+    sym = _symbol_type(model, ode_fn)
     u, bk, p_sym = sym.sym("u"), sym.sym("brake"), sym.sym("p", model.p.numel())
     x = sym.sym("x", model.nx + continuous)
     if continuous:
