@@ -100,8 +100,8 @@ class _Linearisation:
         x = np.concatenate([[s_m], y])
         return x, gain * (v_ref - x[self.ivel])
 
-    def eigenvalues(self, x: np.ndarray, voltage: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
-        """Closed-loop eigenvalues, with and without the current dynamics."""
+    def closed_loop(self, x: np.ndarray, voltage: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-loop Jacobians, with and without the current dynamics."""
         m = self.model
         _, a, b = (np.array(v) for v in self.jac(x, voltage, self.p))
         a_cl = a - gain * b @ np.eye(m.nx)[[self.ivel]]
@@ -112,6 +112,11 @@ class _Linearisation:
         a_rr, a_rc = a_cl[np.ix_(rest, rest)], a_cl[np.ix_(rest, cur)]
         a_cr, a_cc = a_cl[np.ix_(cur, rest)], a_cl[np.ix_(cur, cur)]
         reduced = a_rr - a_rc @ np.linalg.solve(a_cc, a_cr)  # L -> 0: di/dt = 0
+        return a_cl, reduced
+
+    def eigenvalues(self, x: np.ndarray, voltage: float, gain: float) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-loop eigenvalues, with and without the current dynamics."""
+        a_cl, reduced = self.closed_loop(x, voltage, gain)
         return np.linalg.eigvals(a_cl), np.linalg.eigvals(reduced)
 
 
@@ -155,8 +160,8 @@ def critical_gain(
 
     def unstable(k: float) -> bool:
         x, volt = lin.steady(s, k, v_ref_mps, grad)
-        eig, eig_qs = lin.eigenvalues(x, volt, k)
-        return bool((eig_qs if quasi_steady_current else eig).real.max() >= 0)
+        a_cl, reduced = lin.closed_loop(x, volt, k)
+        return bool(np.linalg.eigvals(reduced if quasi_steady_current else a_cl).real.max() >= 0)
 
     grid = np.logspace(0, np.log10(gain_max), 29)
     prev = None
