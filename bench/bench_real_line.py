@@ -38,8 +38,9 @@ IS at K = 2000), each case in a subprocess with a wall-clock cap (``--inverse-ti
 the cap is hit), time. Cases: 1, 10 and 40 loaded wagons at ``vehicle`` fidelity on the
 line (growth with the train), 1 and 40 wagons on the line twice and 1 wagon four times
 over (growth with the route), the 40-wagon ``point`` train (which rolls back on the first
-gradient), and 10 wagons in 200 s windows (not the default: what the longer horizon
-buys in tracking, and what it costs).
+gradient), 10 wagons in 200 s windows (not the default: what the longer horizon
+buys in tracking, and what it costs), and the 40-wagon train at ``multibody`` fidelity
+(its defaults: 20 s windows overlapping by 5 s, Ipopt's acceptable tolerance 1e-4).
 ``--inverse-cases`` picks a subset; ``--rerun-inverse CASE ...`` reruns cases and
 replaces them in an existing report. Before the inverse, the 40-wagon train at
 ``multibody`` fidelity (129 bodies, with yaw states; ``--skip-multibody``): compiling
@@ -98,6 +99,8 @@ INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings / Co
     "point, 40 wagons": (40, "point", 1, {}, {}),
     "vehicle, 40 wagons": (40, "vehicle", 1, {}, {}),  # minutes
     "vehicle, 40 wagons, line x2": (40, "vehicle", 2, {}, {}),
+    # every wheelset, bogie and carbody a body (264 states per time point): 20 s windows
+    "multibody, 40 wagons": (40, "multibody", 1, {}, {}),  # tens of minutes
     # not the default: a longer horizon (200 s windows overlapping by 30 s)
     "vehicle, 10 wagons, 200 s windows": (10, "vehicle", 1, {}, {"window_s": 200.0, "overlap_s": 30.0}),
 }  # fmt: skip

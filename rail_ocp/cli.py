@@ -287,7 +287,7 @@ WindowOpt = Annotated[
     float | None,
     typer.Option(
         "--window",
-        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes, 50 s on full-scale lines).",
+        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes, 50 s on full-scale lines, 20 s for a multibody train there).",
     ),
 ]
 DegreeOpt = Annotated[

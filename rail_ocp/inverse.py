@@ -84,9 +84,13 @@ class CollocationSettings:
         small price on braking, so that traction and brakes never act together.
     window_s, overlap_s
         ``None``: one NLP over the whole journey; ``"auto"``: that on routes shorter than
-        1 km, 50 s windows on full-scale lines. Otherwise overlapping windows of this
-        length, solved one after the other, each from where the previous one's kept part
-        ends (it keeps all but its last ``overlap_s``): the cost grows linearly with the
+        1 km, on full-scale lines 50 s windows overlapping by 15 s, or 20 s windows
+        overlapping by 5 s for a multibody train (with 40 wagons, 264 states per time
+        point instead of 88: a 50 s window had not converged after 14 minutes, 20 s
+        windows took 5-37 iterations, median 6, on CH_StGallen_Wil). Otherwise
+        overlapping windows of this length, solved one after the other, each from where
+        the previous one's kept part ends (it keeps all but its last ``overlap_s``;
+        ``None``: 15 s, 5 s for a multibody train): the cost grows linearly with the
         route's length. With a reference by position (``speed_limits``) a window is a
         stretch of *route*, the distance the warm start covers in ``window_s``, and its
         duration is free: see :func:`solve_inverse`.
@@ -102,7 +106,7 @@ class CollocationSettings:
     regularisation: float = 1e-4
     brake_weight: float = 1e-3
     window_s: float | str | None = "auto"
-    overlap_s: float = 15.0
+    overlap_s: float | None = None
     horizon_margin_s: float = 0.5
     horizon_margin_fraction: float | None = None
 
@@ -121,7 +125,7 @@ class CollocationSettings:
             isinstance(self.window_s, int | float) and self.window_s > 0 and np.isfinite(self.window_s)
         ):
             raise SettingsError(f"window must be a positive length of time, got {self.window_s}")
-        if not (self.overlap_s >= 0 and np.isfinite(self.overlap_s)):
+        if self.overlap_s is not None and not (self.overlap_s >= 0 and np.isfinite(self.overlap_s)):
             raise SettingsError(f"window overlap must be >= 0, got {self.overlap_s}")
         if not (self.regularisation >= 0 and np.isfinite(self.regularisation)):
             raise SettingsError(f"regularisation must be a number >= 0, got {self.regularisation}")
@@ -181,6 +185,12 @@ class IpoptSettings:
         40 wagons, adaptive took 101 instead of 193 iterations on the first 6 km of
         CH_StGallen_Wil (8-9 per window instead of 13), but 34-70 per window instead of
         13-25 on the descents after km 15: monotone is the default.
+    acceptable_tol
+        Ipopt's "acceptable" tolerance: a window also ends when its error has stayed below
+        this for 5 iterations. ``None``: Ipopt's own (1e-6), and 1e-4 for a multibody
+        train on a full-scale line, whose windows can otherwise spend hundreds of
+        iterations at a dual infeasibility of 3e-5 (measured on CH_StGallen_Wil with 40
+        wagons; the round trip checks every result).
     options
         Any further Ipopt options, by name.
     """
@@ -193,6 +203,7 @@ class IpoptSettings:
     mu_init: float | None = None
     warm_start_init_point: bool | None = None
     mu_strategy: str = "monotone"
+    acceptable_tol: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -209,6 +220,10 @@ class IpoptSettings:
             raise SettingsError(
                 f"Ipopt's mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}"
             )
+        if self.acceptable_tol is not None and not (
+            self.acceptable_tol > 0 and np.isfinite(self.acceptable_tol)
+        ):
+            raise SettingsError(f"Ipopt's acceptable tolerance must be positive, got {self.acceptable_tol}")
         if self.mu_init is not None and not (self.mu_init > 0 and np.isfinite(self.mu_init)):
             raise SettingsError(f"Ipopt's initial barrier parameter must be positive, got {self.mu_init}")
 
@@ -241,15 +256,23 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tau, c_mat, b_vec
 
 
+def _multibody(model: TrainModel) -> bool:
+    """Whether some vehicle of the train is several bodies (wheelsets, bogies, carbody)."""
+    bodies = model.train.bodies
+    return len(bodies) > len({body.vehicle for body in bodies})
+
+
 def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
     of 0.05 s intervals of degree 3; on full-scale lines 1 s intervals of degree 2 in 50 s
-    windows."""
+    windows overlapping by 15 s (20 s by 5 s for a multibody train)."""
     short = not full_scale(model)
+    multibody = _multibody(model) and not short
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
     degree = col.degree if col.degree is not None else (3 if short else 2)
-    window = col.window_s if col.window_s != "auto" else (None if short else 50.0)
-    return replace(col, interval_s=interval, degree=degree, window_s=window)
+    window = col.window_s if col.window_s != "auto" else (None if short else (20.0 if multibody else 50.0))
+    overlap = col.overlap_s if col.overlap_s is not None else (5.0 if multibody else 15.0)
+    return replace(col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap)
 
 
 def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
@@ -262,6 +285,11 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
             ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short
+        ),
+        acceptable_tol=(
+            ipopt.acceptable_tol
+            if ipopt.acceptable_tol is not None
+            else (1e-4 if _multibody(model) and not short else None)
         ),
     )
 
@@ -623,6 +651,9 @@ def solve_inverse(
     opts |= custom
     if ipopt.mumps_scaling is not None:
         opts["ipopt.mumps_scaling"] = ipopt.mumps_scaling
+    if ipopt.acceptable_tol is not None:
+        opts["ipopt.acceptable_tol"] = ipopt.acceptable_tol
+        opts["ipopt.acceptable_iter"] = 5
     opts["ipopt.mumps_pivot_order"] = ipopt.mumps_pivot_order
     opts |= {f"ipopt.{k}": v for k, v in ipopt.options.items()}
     progress = _Progress(nw, g.numel()) if log.isEnabledFor(logging.DEBUG) else None
@@ -742,7 +773,9 @@ def solve_inverse(
     v_opt = np.concatenate(v_parts)
     b_opt = np.concatenate(b_parts) if braked else None
     stats = {
-        "ipopt_status": statuses[-1] if len(set(statuses)) == 1 else ", ".join(statuses),
+        "ipopt_status": statuses[-1]
+        if len(set(statuses)) == 1
+        else ", ".join(f"{name} ({statuses.count(name)} windows)" for name in dict.fromkeys(statuses)),
         "ipopt_success": True,
         "ipopt_iterations": iterations,
         "solve_time_s": t_solve - t_build,

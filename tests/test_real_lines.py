@@ -480,6 +480,50 @@ def test_inverse_heavy_train_does_not_wait_at_the_start():
     assert res.stats["roundtrip_speed_difference_max_mps"] < 0.05
 
 
+def test_inverse_defaults_by_fidelity():
+    # On a full-scale line a multibody train gets shorter windows and Ipopt's acceptable
+    # tolerance (50 s windows did not converge with 40 wagons); a vehicle train keeps 50 s
+    # windows; explicit settings are kept.
+    from rail_ocp.inverse import CollocationSettings, IpoptSettings, _auto, _auto_ipopt
+
+    route = load_route("ttobench:CH_StGallen_Wil")
+    models = {
+        fid: TrainModel(
+            load_consist("class232_freight", fidelity=fid, wagons=1), route, ModelOptions(yaw=False)
+        )
+        for fid in ("multibody", "vehicle", "point")
+    }
+    col = {fid: _auto(CollocationSettings(), m) for fid, m in models.items()}
+    ipo = {fid: _auto_ipopt(IpoptSettings(), m) for fid, m in models.items()}
+    assert (col["multibody"].window_s, col["multibody"].overlap_s) == (20.0, 5.0)
+    assert ipo["multibody"].acceptable_tol == 1e-4
+    for fid in ("vehicle", "point"):
+        assert (col[fid].window_s, col[fid].overlap_s) == (50.0, 15.0)
+        assert ipo[fid].acceptable_tol is None
+    mine = _auto(CollocationSettings(window_s=30.0, overlap_s=8.0), models["multibody"])
+    assert (mine.window_s, mine.overlap_s) == (30.0, 8.0)
+    assert _auto_ipopt(IpoptSettings(acceptable_tol=1e-3), models["multibody"]).acceptable_tol == 1e-3
+    with pytest.raises(SettingsError, match="acceptable tolerance"):
+        IpoptSettings(acceptable_tol=0.0)
+    with pytest.raises(SettingsError, match="overlap"):
+        CollocationSettings(overlap_s=-1.0)
+
+
+def test_multibody_inverse_on_a_full_scale_line():
+    # Every wheelset, bogie and carbody a body, on the first 1.2 km of the line with the
+    # defaults: the round trip (with yaw) reproduces the NLP.
+    from rail_ocp.inverse import solve_inverse
+
+    route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 1200.0)
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="multibody", wagons=2), route, ModelOptions(yaw=True)
+    )
+    res = solve_inverse(model)
+    assert res.stats["windows"] >= 3
+    assert res.stats["roundtrip_speed_difference_max_mps"] < 0.05
+    assert res.roundtrip.journey_time_s <= res.warm_start.journey_time_s + 1.0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("track", TRACKS)
 def test_inverse_cli_runs_on_every_ttobench_track(track, tmp_path):
