@@ -84,13 +84,16 @@ class CollocationSettings:
         small price on braking, so that traction and brakes never act together.
     window_s, overlap_s
         ``None``: one NLP over the whole journey; ``"auto"``: that on routes shorter than
-        1 km, on full-scale lines 50 s windows overlapping by 15 s, or 20 s windows
-        overlapping by 5 s for a multibody train (with 40 wagons, 264 states per time
+        1 km, on full-scale lines 50 s windows overlapping by 15 s; 12 s windows
+        overlapping by 3 s for a train of more than 50 states per time point (40 wagons
+        at ``vehicle`` fidelity: the whole of CH_StGallen_Wil in 54-73 s instead of
+        138 s, tracking rms 1.8 % higher); 20 s windows overlapping by 5 s for a
+        multibody train (with 40 wagons, 264 states per time
         point instead of 88: a 50 s window had not converged after 14 minutes, 20 s
         windows took 5-37 iterations, median 6, on CH_StGallen_Wil). Otherwise
         overlapping windows of this length, solved one after the other, each from where
         the previous one's kept part ends (it keeps all but its last ``overlap_s``;
-        ``None``: 15 s, 5 s for a multibody train): the cost grows linearly with the
+        ``None``: as for ``"auto"`` windows): the cost grows linearly with the
         route's length. With a reference by position (``speed_limits``) a window is a
         stretch of *route*, the distance the warm start covers in ``window_s``, and its
         duration is free: see :func:`solve_inverse`.
@@ -137,7 +140,13 @@ _WARM_START_GAIN_FULL_SCALE = 2000.0  # V/(m/s); CVODES fails on some lines at 5
 _MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the planned count
 _TIME_FACTOR_BOUNDS = (0.05, 20.0)  # of a window by position: its intervals' length over h
 _FINISH_MARGIN_M = 1.0  # the last window by position ends this far beyond the finish
-_REST_SPEED_MPS = 0.5  # a window by position starting slower than this has a fixed duration
+_REST_SPEED_MPS = 0.5
+# Above this many states per time point, full-scale windows are 12 s long: an iteration's
+# cost (MUMPS) grows faster than the window's length, and the more so the more states.
+# CH_StGallen_Wil, 40 wagons (88 states): 53.6 / 73.4 s against 137.6 s with 50 s windows,
+# tracking rms 4.529 against 4.450 m/s; 10 wagons (28 states) gain less and track worse
+# (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
+_MANY_STATES = 50  # a window by position starting slower than this has a fixed duration
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
 
@@ -265,13 +274,16 @@ def _multibody(model: TrainModel) -> bool:
 def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
     of 0.05 s intervals of degree 3; on full-scale lines 1 s intervals of degree 2 in 50 s
-    windows overlapping by 15 s (20 s by 5 s for a multibody train)."""
+    windows overlapping by 15 s, 12 s by 3 s for a train of more than 50 longitudinal
+    states, 20 s by 5 s for a multibody train."""
     short = not full_scale(model)
     multibody = _multibody(model) and not short
+    many = model.n_longitudinal > _MANY_STATES and not short and not multibody
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
     degree = col.degree if col.degree is not None else (3 if short else 2)
-    window = col.window_s if col.window_s != "auto" else (None if short else (20.0 if multibody else 50.0))
-    overlap = col.overlap_s if col.overlap_s is not None else (5.0 if multibody else 15.0)
+    window_auto, overlap_auto = (20.0, 5.0) if multibody else ((12.0, 3.0) if many else (50.0, 15.0))
+    window = col.window_s if col.window_s != "auto" else (None if short else window_auto)
+    overlap = col.overlap_s if col.overlap_s is not None else overlap_auto
     return replace(col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap)
 
 

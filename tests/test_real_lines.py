@@ -482,8 +482,8 @@ def test_inverse_heavy_train_does_not_wait_at_the_start():
 
 def test_inverse_defaults_by_fidelity():
     # On a full-scale line a multibody train gets shorter windows and Ipopt's acceptable
-    # tolerance (50 s windows did not converge with 40 wagons); a vehicle train keeps 50 s
-    # windows; explicit settings are kept.
+    # tolerance (50 s windows did not converge with 40 wagons), a train of many states
+    # 12 s windows, a short one keeps 50 s windows; explicit settings are kept.
     from rail_ocp.inverse import CollocationSettings, IpoptSettings, _auto, _auto_ipopt
 
     route = load_route("ttobench:CH_StGallen_Wil")
@@ -500,6 +500,14 @@ def test_inverse_defaults_by_fidelity():
     for fid in ("vehicle", "point"):
         assert (col[fid].window_s, col[fid].overlap_s) == (50.0, 15.0)
         assert ipo[fid].acceptable_tol is None
+    heavy = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=40), route, ModelOptions(yaw=False)
+    )
+    assert heavy.n_longitudinal == 88
+    assert (_auto(CollocationSettings(), heavy).window_s, _auto(CollocationSettings(), heavy).overlap_s) == (
+        12.0,
+        3.0,
+    )
     mine = _auto(CollocationSettings(window_s=30.0, overlap_s=8.0), models["multibody"])
     assert (mine.window_s, mine.overlap_s) == (30.0, 8.0)
     assert _auto_ipopt(IpoptSettings(acceptable_tol=1e-3), models["multibody"]).acceptable_tol == 1e-3
