@@ -93,7 +93,8 @@ class CollocationSettings:
         windows took 5-37 iterations, median 6, on CH_StGallen_Wil). Otherwise
         overlapping windows of this length, solved one after the other, each from where
         the previous one's kept part ends (it keeps all but its last ``overlap_s``;
-        ``None``: as for ``"auto"`` windows): the cost grows linearly with the
+        ``None``: with ``"auto"`` windows theirs, with windows of a given length 15 s): the
+        cost grows linearly with the
         route's length. With a reference by position (``speed_limits``) a window is a
         stretch of *route*, the distance the warm start covers in ``window_s``, and its
         duration is free: see :func:`solve_inverse`.
@@ -283,7 +284,9 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     degree = col.degree if col.degree is not None else (3 if short else 2)
     window_auto, overlap_auto = (20.0, 5.0) if multibody else ((12.0, 3.0) if many else (50.0, 15.0))
     window = col.window_s if col.window_s != "auto" else (None if short else window_auto)
-    overlap = col.overlap_s if col.overlap_s is not None else overlap_auto
+    overlap = (
+        col.overlap_s if col.overlap_s is not None else (overlap_auto if col.window_s == "auto" else 15.0)
+    )
     return replace(col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap)
 
 

@@ -508,6 +508,7 @@ def test_inverse_defaults_by_fidelity():
         12.0,
         3.0,
     )
+    assert _auto(CollocationSettings(window_s=50.0), heavy).overlap_s == 15.0
     mine = _auto(CollocationSettings(window_s=30.0, overlap_s=8.0), models["multibody"])
     assert (mine.window_s, mine.overlap_s) == (30.0, 8.0)
     assert _auto_ipopt(IpoptSettings(acceptable_tol=1e-3), models["multibody"]).acceptable_tol == 1e-3
