@@ -355,7 +355,7 @@ def inverse(
     _setup_logging(quiet)
     _check_out(out)
     col, ipopt = _nlp_settings(
-        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter
+        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window
     )
     model = _model(route, train, wagons, load, fidelity)
     result = solve_inverse(
@@ -410,7 +410,7 @@ def compare(
     _setup_logging(quiet)
     _check_out(out)
     col, ipopt = _nlp_settings(
-        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter
+        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window
     )
     fb = FeedbackSettings(gain_V_per_mps=gain, reference=_reference(sigma, v_des, "auto", "speed"))
     cmp = run_compare(

@@ -300,3 +300,24 @@ def test_error_names_a_file_with_brackets_verbatim(tmp_path, monkeypatch, name):
     assert result.exit_code == 1
     assert result.exception is None or isinstance(result.exception, SystemExit)
     assert name in _flat(result.stderr)
+
+
+@pytest.mark.parametrize(
+    ("command", "target"),
+    [("inverse", "rail_ocp.inverse.solve_inverse"), ("compare", "rail_ocp.compare.compare")],
+)
+def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
+    # `--window` must reach the collocation settings (it was once dropped on the way).
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(*args, **kwargs):
+        seen.extend(a for a in (*args, *kwargs.values()) if type(a).__name__ == "CollocationSettings")
+        raise Stop
+
+    monkeypatch.setattr(target, capture)
+    result = runner.invoke(app, [command, "--window", "2.5", "-q", "--out", str(tmp_path)])
+    assert isinstance(result.exception, Stop)
+    assert [col.window_s for col in seen] == [2.5]
