@@ -145,7 +145,8 @@ _REST_SPEED_MPS = 0.5
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
 # cost (MUMPS) grows faster than the window's length, and the more so the more states.
 # CH_StGallen_Wil, 40 wagons (88 states): 53.6 / 73.4 s against 137.6 s with 50 s windows,
-# tracking rms 4.529 against 4.450 m/s; 10 wagons (28 states) gain less and track worse
+# tracking rms 4.529 against 4.450 m/s, largest coupler force 707 against 469 kN (the
+# short look-ahead pulls away harder); 10 wagons (28 states) gain less and track worse
 # (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
 _MANY_STATES = 50  # a window by position starting slower than this has a fixed duration
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
