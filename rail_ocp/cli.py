@@ -287,7 +287,7 @@ WindowOpt = Annotated[
     float | None,
     typer.Option(
         "--window",
-        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes, 50 s on full-scale lines, 20 s for a multibody train there).",
+        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes; on full-scale lines 50 s, 12 s for a train of more than 50 states such as 40 wagons, 20 s for a multibody train).",
     ),
 ]
 DegreeOpt = Annotated[

@@ -87,15 +87,14 @@ class CollocationSettings:
         1 km, on full-scale lines 50 s windows overlapping by 15 s; 12 s windows
         overlapping by 3 s for a train of more than 50 states per time point (40 wagons
         at ``vehicle`` fidelity: the whole of CH_StGallen_Wil in 54-73 s instead of
-        138 s, tracking rms 1.8 % higher); 20 s windows overlapping by 5 s for a
-        multibody train (with 40 wagons, 264 states per time
-        point instead of 88: a 50 s window had not converged after 14 minutes, 20 s
-        windows took 5-37 iterations, median 6, on CH_StGallen_Wil). Otherwise
-        overlapping windows of this length, solved one after the other, each from where
-        the previous one's kept part ends (it keeps all but its last ``overlap_s``;
-        ``None``: with ``"auto"`` windows theirs, with windows of a given length 15 s): the
-        cost grows linearly with the
-        route's length. With a reference by position (``speed_limits``) a window is a
+        138 s, tracking rms 1.8 % higher, largest coupler force 707 instead of 469 kN);
+        20 s windows overlapping by 5 s for a multibody train (with 40 wagons, 264
+        states per time point instead of 88: a 50 s window had not converged after 14
+        minutes, 20 s windows took 5-37 iterations, median 6, on CH_StGallen_Wil).
+        Otherwise overlapping windows of this length, solved one after the other, each
+        from where the previous one's kept part ends (it keeps all but its last
+        ``overlap_s``; ``None``: with ``"auto"`` windows theirs, with windows of a given
+        length 15 s): the cost grows linearly with the route's length. With a reference by position (``speed_limits``) a window is a
         stretch of *route*, the distance the warm start covers in ``window_s``, and its
         duration is free: see :func:`solve_inverse`.
     horizon_margin_s, horizon_margin_fraction
@@ -141,14 +140,14 @@ _WARM_START_GAIN_FULL_SCALE = 2000.0  # V/(m/s); CVODES fails on some lines at 5
 _MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the planned count
 _TIME_FACTOR_BOUNDS = (0.05, 20.0)  # of a window by position: its intervals' length over h
 _FINISH_MARGIN_M = 1.0  # the last window by position ends this far beyond the finish
-_REST_SPEED_MPS = 0.5
+_REST_SPEED_MPS = 0.5  # a window by position starting slower than this has a fixed duration
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
 # cost (MUMPS) grows faster than the window's length, and the more so the more states.
 # CH_StGallen_Wil, 40 wagons (88 states): 53.6 / 73.4 s against 137.6 s with 50 s windows,
 # tracking rms 4.529 against 4.450 m/s, largest coupler force 707 against 469 kN (the
 # short look-ahead pulls away harder); 10 wagons (28 states) gain less and track worse
 # (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
-_MANY_STATES = 50  # a window by position starting slower than this has a fixed duration
+_MANY_STATES = 50
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
 
