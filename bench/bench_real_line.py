@@ -24,8 +24,8 @@ gradients, curvatures and speed limits repeated, each copy shifted by the track 
 one section per copy, no stop between the copies, the finish when the front reaches the
 end of the last copy. One untimed warm-up, then a first run of every configuration with
 an empty cache of compiled models (``rail_ocp.compiled``, with ``RAIL_OCP_COMPILE=wait``:
-the compilation included, where by default it would run in the background), then ``--runs`` rounds with every configuration twice per round, from
-the cache and interpreted (``IntegratorSettings(compile=False)``), alternately and in
+the compilation included, where by default it would run in the background), then
+``--runs`` rounds with every configuration twice per round, from the cache and interpreted (``IntegratorSettings(compile=False)``), alternately and in
 swapped order, so that all see the same machine load; medians, and the median ratio of
 the two runs of a round.
 

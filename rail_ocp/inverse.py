@@ -94,9 +94,10 @@ class CollocationSettings:
         Otherwise overlapping windows of this length, solved one after the other, each
         from where the previous one's kept part ends (it keeps all but its last
         ``overlap_s``; ``None``: with ``"auto"`` windows theirs, with windows of a given
-        length 15 s): the cost grows linearly with the route's length. With a reference by position (``speed_limits``) a window is a
-        stretch of *route*, the distance the warm start covers in ``window_s``, and its
-        duration is free: see :func:`solve_inverse`.
+        length 15 s): the cost grows linearly with the route's length. With a reference
+        by position (``speed_limits``) a window is a stretch of *route*, the distance the
+        warm start covers in ``window_s``, and its duration is free: see
+        :func:`solve_inverse`.
     horizon_margin_s, horizon_margin_fraction
         With a reference by time: extra time beyond the warm start's finish (seconds, plus
         a fraction of its journey; ``None``: 0 on routes shorter than 1 km, 5 % on
@@ -266,10 +267,11 @@ def _collocation(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tau, c_mat, b_vec
 
 
-def _multibody(model: TrainModel) -> bool:
-    """Whether some vehicle of the train is several bodies (wheelsets, bogies, carbody)."""
+def _multibody_on_line(model: TrainModel) -> bool:
+    """Whether some vehicle of the train is several bodies (wheelsets, bogies, carbody)
+    and it runs on a full-scale line (where its windows and Ipopt defaults differ)."""
     bodies = model.train.bodies
-    return len(bodies) > len({body.vehicle for body in bodies})
+    return full_scale(model) and len(bodies) > len({body.vehicle for body in bodies})
 
 
 def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
@@ -278,7 +280,7 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     windows overlapping by 15 s, 12 s by 3 s for a train of more than 50 longitudinal
     states, 20 s by 5 s for a multibody train."""
     short = not full_scale(model)
-    multibody = _multibody(model) and not short
+    multibody = _multibody_on_line(model)
     many = model.n_longitudinal > _MANY_STATES and not short and not multibody
     interval = col.interval_s if col.interval_s is not None else (0.05 if short else 1.0)
     degree = col.degree if col.degree is not None else (3 if short else 2)
@@ -304,7 +306,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
         acceptable_tol=(
             ipopt.acceptable_tol
             if ipopt.acceptable_tol is not None
-            else (1e-4 if _multibody(model) and not short else None)
+            else (1e-4 if _multibody_on_line(model) else None)
         ),
     )
 
