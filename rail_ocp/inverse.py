@@ -27,7 +27,10 @@ Transcription
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -102,6 +105,15 @@ class CollocationSettings:
         With a reference by time: extra time beyond the warm start's finish (seconds, plus
         a fraction of its journey; ``None``: 0 on routes shorter than 1 km, 5 % on
         full-scale lines), so the finish falls inside the horizon.
+    parallel
+        Share windows by position between two processes: a forked one solves from a point
+        near the journey's middle, where the warm start tracks the reference, and its
+        windows take over where its states agree with this process's to 1 % of their
+        scales (see ``_solve_split``; needs two cores and ``fork``, and at least 20
+        windows). ``None``: for the trains that get 12 s windows (40 wagons on
+        CH_StGallen_Wil: 35.6 s of solve instead of 64.4 s in the same hour, tracking rms
+        4.533 against 4.531 m/s). With 10 wagons it gained 10 %, with one wagon it lost:
+        their windows are too cheap for the second process to pay.
     """
 
     interval_s: float | None = None
@@ -113,6 +125,7 @@ class CollocationSettings:
     overlap_s: float | None = None
     horizon_margin_s: float = 0.5
     horizon_margin_fraction: float | None = None
+    parallel: bool | None = None
 
     def __post_init__(self) -> None:
         if self.interval_s is not None and not (self.interval_s > 0 and np.isfinite(self.interval_s)):
@@ -142,6 +155,14 @@ _MAX_WINDOWS_FACTOR = 2  # windows beyond the planned ones, in units of the plan
 _TIME_FACTOR_BOUNDS = (0.05, 20.0)  # of a window by position: its intervals' length over h
 _FINISH_MARGIN_M = 1.0  # the last window by position ends this far beyond the finish
 _REST_SPEED_MPS = 0.5  # a window by position starting slower than this has a fixed duration
+# Two processes (see CollocationSettings.parallel): a line of at least this many windows,
+# split where the warm start tracks within this speed for this many windows either side;
+# the halves join where speeds, currents and link forces agree to this fraction of their
+# scales.
+_SPLIT_MIN_WINDOWS = 20
+_SPLIT_TRACKING_MPS = 0.5
+_SPLIT_SPAN_WINDOWS = 2.0
+_JOIN_TOLERANCE = 1e-2
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
 # cost (MUMPS) grows faster than the window's length, and the more so the more states.
 # CH_StGallen_Wil, 40 wagons (88 states): 53.6 / 73.4 s against 137.6 s with 50 s windows,
@@ -278,7 +299,7 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
     of 0.05 s intervals of degree 3; on full-scale lines 1 s intervals of degree 2 in 50 s
     windows overlapping by 15 s, 12 s by 3 s for a train of more than 50 longitudinal
-    states, 20 s by 5 s for a multibody train."""
+    states (and these in two processes), 20 s by 5 s for a multibody train."""
     short = not full_scale(model)
     multibody = _multibody_on_line(model)
     many = model.n_longitudinal > _MANY_STATES and not short and not multibody
@@ -289,7 +310,10 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     overlap = (
         col.overlap_s if col.overlap_s is not None else (overlap_auto if col.window_s == "auto" else 15.0)
     )
-    return replace(col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap)
+    parallel = col.parallel if col.parallel is not None else many
+    return replace(
+        col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap, parallel=parallel
+    )
 
 
 def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
@@ -551,22 +575,26 @@ def solve_inverse(
     nz = nx * (n_int * d + 1)
     nv = n_int + 1 if continuous else n_int
     nb_ctrl = n_int if braked else 0
-    nw = nz + nv + nb_ctrl + 1
-    i_tf = nw - 1
+    # by position, the kept intervals and the overlap have a time factor each (see the
+    # windows below); by time both are 1
+    nw = nz + nv + nb_ctrl + 2
+    i_tf, i_tf2 = nw - 2, nw - 1
+    keep_n = n_int - overlap_n
     local = np.empty((nloc, n_int), dtype=np.int64)
     for k in range(n_int):
         local[:nzk, k] = nx * k * d + np.arange(nzk)
         local[nzk : nzk + nvk, k] = nz + k + np.arange(nvk)
         if braked:
             local[nzk + nvk, k] = nz + nv + k
-        local[-1, k] = i_tf
+        local[-1, k] = i_tf if k < keep_n else i_tf2
     t_grid = h * np.arange(n_int)
     w = ca.MX.sym("w", nw)
     pm = ca.MX.sym("p", long_model.p.numel())
     t_off = ca.MX.sym("t0")  # start time of the window
     target = ca.MX.sym("target")  # by position: where the finish body must be at the window's end
+    target_keep = ca.MX.sym("target_keep")  # ... and at the end of its kept part
     lam_f_mx = ca.MX.sym("lam_f")
-    n_term = 1 if by_position else 0
+    n_term = 2 if by_position else 0
     lam_g_mx = ca.MX.sym("lam_g", nres * n_int + n_term)
     w_loc = ca.reshape(w[local.ravel(order="F").tolist()], nloc, n_int)
     p_rep = ca.repmat(pm, 1, n_int)
@@ -590,7 +618,13 @@ def solve_inverse(
     jac_g = ca.MX(jac_sp, ca.mtimes(jac_sel, jac_blocks.nz[:]) if jac_blocks.nnz() else 0)
     if by_position:
         # the end of the window: linear in the last state, so no Hessian term
-        g_term = (finish_position(w[nz - nx : nz] * scale) - target) / scale[0]
+        g_term = (
+            ca.vertcat(
+                finish_position(w[nz - nx : nz] * scale) - target,
+                finish_position(w[nx * keep_n * d : nx * (keep_n * d + 1)] * scale) - target_keep,
+            )
+            / scale[0]
+        )
         g = ca.vertcat(g, g_term)
         jac_g = ca.vertcat(jac_g, ca.jacobian(g_term, w))
     grad_sel = _scatter(local.ravel(order="F"), nw)
@@ -614,7 +648,7 @@ def solve_inverse(
     hess_l = ca.MX(hess_sp, ca.mtimes(hess_sel, entries))
 
     fun_opts = {"always_inline": False}
-    pn = ca.vertcat(pm, t_off, target)
+    pn = ca.vertcat(pm, t_off, target, target_keep)
     custom = {
         "grad_f": ca.Function(
             "nlp_grad_f", [w, pn], [objective_f, grad_f], ["x", "p"], ["f", "grad_f_x"], fun_opts
@@ -637,6 +671,7 @@ def solve_inverse(
         lbw[nz + nv : i_tf], ubw[nz + nv : i_tf] = 0.0, 1.0
     # by time the windows' intervals are h long; by position their length is free
     lbw[i_tf], ubw[i_tf] = _TIME_FACTOR_BOUNDS if by_position else (1.0, 1.0)
+    lbw[i_tf2], ubw[i_tf2] = _TIME_FACTOR_BOUNDS if by_position and keep_n < n_int else (1.0, 1.0)
     cur_rows = np.arange(isl.start, isl.stop)
     z_lb = lbw[:nz].reshape(nx, -1, order="F")
     z_ub = ubw[:nz].reshape(nx, -1, order="F")
@@ -697,98 +732,126 @@ def solve_inverse(
         n_int, "about " if by_position else "", h,
         "by position, duration free" if by_position else f"{len(starts)} by time", d, nw, g.numel(),
     )  # fmt: skip
-    x_start = long_model.initial_state()
-    z_parts, v_parts, b_parts, t_parts = [], [], [], []
-    iterations, statuses, objective_sum = 0, [], 0.0
-    i, t0 = 0, 0.0
-    while True:
-        pos_here = float(finish_position(x_start))
-        tf0, goal = 1.0, np.nan
-        if by_position:
-            # The guess is the warm start from where it was at the window's start position
-            # (not time): the optimum runs ahead of or behind it by a growing distance.
-            t_ws = float(np.interp(pos_here, ws_pos, ws_time)) if i > 0 else 0.0
-            goal = float(np.interp(t_ws + horizon, ws_time, ws_pos))
-            # the last window runs to the finish once it lies within 1.25 windows (its
-            # intervals then stay near h: longer ones would cost accuracy)
-            last = col.window_s is None or goal + 0.25 * (goal - pos_here) >= finish_m
+
+    def windows(x_start: np.ndarray, t0: float, i: int, name: str = "window") -> Iterator[_Window]:
+        """Solve the windows one after the other from ``x_start`` at time ``t0``."""
+        while True:
+            pos_here = float(finish_position(x_start))
+            tf0, tf1, goal, goal_keep = 1.0, 1.0, np.nan, np.nan
+            if by_position:
+                # Window i starts where the warm start was at i keep_time, keeps the part up
+                # to where it was keep_time later and looks ahead to where it was after
+                # the window's length: a schedule of positions fixed in advance, so that
+                # window i is the same problem from whichever state it starts (see
+                # _solve_split). The guess is the warm start from that time on.
+                t_ws = i * keep_time
+                goal = float(np.interp(t_ws + horizon, ws_time, ws_pos))
+                goal_keep = float(np.interp(t_ws + keep_time, ws_time, ws_pos))
+                # the last window runs to the finish once it lies within 1.25 windows (its
+                # intervals then stay near h: longer ones would cost accuracy)
+                last = col.window_s is None or goal + 0.25 * (goal - pos_here) >= finish_m
+                if last:
+                    goal = finish_m + _FINISH_MARGIN_M
+                    t_goal = float(np.interp(goal, ws_pos, ws_time)) if goal <= ws_pos[-1] else ws_time[-1]
+                    tf0 = tf1 = float(np.clip((t_goal - t_ws) / horizon, *_TIME_FACTOR_BOUNDS))
+                lbg[-1], ubg[-1] = (-np.inf, np.inf) if last else (0.0, 0.0)
+                # From rest, the duration is the warm start's too: free, the train would
+                # wait where the reference is a creep speed, at almost no cost (measured:
+                # 80 s with 10 wagons, a local optimum Ipopt reached through the free
+                # duration).
+                at_rest = abs(float(x_start[ivel])) < _REST_SPEED_MPS
+                lbw[i_tf], ubw[i_tf] = (tf0, tf0) if at_rest else _TIME_FACTOR_BOUNDS
+            else:
+                t0 = starts[i] * h
+                t_ws = t0
+                last = i == len(starts) - 1
+
+            def warm(
+                t_local: np.ndarray, t_ws: float = t_ws, tf0: float = tf0, tf1: float = tf1
+            ) -> np.ndarray:
+                """Warm-start times of window-local times at time factor 1."""
+                return (
+                    t_ws + tf0 * np.minimum(t_local, keep_time) + tf1 * np.maximum(t_local - keep_time, 0.0)
+                )
+
+            guess_z = np.vstack([np.interp(warm(t_loc), ws_time, row) for row in ws_states]) / scale[:, None]
+            guess_z[:, 0] = x_start / scale
+            guess_v = np.interp(warm(t_v), ws_time, warm_start.voltage_V) / v_scale
+            guess_b = np.zeros(nb_ctrl)
+            if braked and warm_start.brake_N is not None:
+                guess_b = (
+                    np.interp(warm(t_grid + 0.5 * h), ws_time, warm_start.brake_N) / train.brake_max_force_N
+                )
+            lbw[:nx] = ubw[:nx] = x_start / scale
+            w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b, [tf0, tf1]]), lbw, ubw)
+            sol = solver(
+                x0=w0, p=np.concatenate([p, [t0, goal, goal_keep]]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg
+            )
+            st = solver.stats()
+            n_win = i + 1 if by_position else len(starts)
+            if not st["success"]:
+                where = f" in window {i + 1} (t = {t0:.1f} s, at {pos_here:.0f} m)" if n_win > 1 else ""
+                raise InverseError(
+                    f"Ipopt did not converge{where}: status {st['return_status']} after {st['iter_count']} iterations"
+                )
+            wopt = np.array(sol["x"]).ravel()
+            z_w = wopt[:nz].reshape(nx, n_int * d + 1, order="F") * scale[:, None]
+            # Ipopt relaxes bounds by a relative 1e-8 (bound_relax_factor): the controls are
+            # put back inside theirs, so that no sample of a brake force is negative.
+            wopt[nz:] = np.clip(wopt[nz:], lbw[nz:], ubw[nz:])
+            v_w = wopt[nz : nz + nv] * v_scale
+            h_k = h * wopt[local[-1]]  # each interval's length
+            h_w = float(h_k[0])
+            if not by_position and last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
+                # The optimum arrives later than the warm start: one more window, until the
+                # finish is passed.
+                starts.append(starts[i] + n_int - overlap_n)
+                last = False
+            keep = n_int if last else (n_int - overlap_n if by_position else starts[i + 1] - starts[i])
+            if n_win > 1 or not last:
+                log.info(
+                    "%s %d: %s in %d iterations, t = %.1f s, %.0f m%s", name, i + 1, st["return_status"],
+                    st["iter_count"], t0, pos_here, f", intervals of {h_w:.3g} s" if by_position else "",
+                )  # fmt: skip
+            yield _Window(
+                states=z_w[:, : keep * d + 1],
+                time_s=t0 + np.concatenate([[0.0], np.cumsum(h_k[:keep])]),
+                voltage_V=v_w[: keep + (1 if (continuous and last) else 0)],
+                brake_N=wopt[nz + nv : i_tf][:keep] * train.brake_max_force_N if braked else None,
+                iterations=int(st["iter_count"]),
+                status=st["return_status"],
+                objective=float(sol["f"]),
+                last=last,
+            )
+            x_start = z_w[:, keep * d]
+            t0 += float(np.sum(h_k[:keep]))
+            i += 1
             if last:
-                goal = finish_m + _FINISH_MARGIN_M
-            t_goal = float(np.interp(goal, ws_pos, ws_time)) if goal <= ws_pos[-1] else ws_time[-1]
-            tf0 = float(np.clip((t_goal - t_ws) / horizon, *_TIME_FACTOR_BOUNDS))
-            # From rest, the duration is the warm start's too: free, the train would wait
-            # where the reference is a creep speed, at almost no cost (measured: 80 s
-            # with 10 wagons, a local optimum Ipopt reached through the free duration).
-            at_rest = abs(float(x_start[ivel])) < _REST_SPEED_MPS
-            lbw[i_tf], ubw[i_tf] = (tf0, tf0) if at_rest else _TIME_FACTOR_BOUNDS
-        else:
-            t0 = starts[i] * h
-            t_ws = t0
-            last = i == len(starts) - 1
-        guess_z = (
-            np.vstack([np.interp(t_ws + tf0 * t_loc, ws_time, row) for row in ws_states]) / scale[:, None]
+                return
+            if i >= max_windows:
+                raise InverseError(
+                    f"the optimal trajectory has not reached the finish ({finish_m:.1f} m) after {i} windows, "
+                    f"t = {t0:.1f} s: it is at {float(finish_position(x_start)):.1f} m"
+                )
+
+    x_initial = long_model.initial_state()
+    split = _split_point(warm_start, horizon) if _split_allowed(col, by_position, n_total, keep_n) else None
+    split_info: dict[str, Any] = {}
+    if split is None:
+        kept = list(windows(x_initial, 0.0, 0))
+    else:
+        m = max(1, round(split / keep_time))
+        kept, split_info = _solve_split(
+            windows, x_initial, m, keep_time, warm_start, _join_difference(long_model, warm_start, scale, p)
         )
-        guess_z[:, 0] = x_start / scale
-        guess_v = np.interp(t_ws + tf0 * t_v, ws_time, warm_start.voltage_V) / v_scale
-        guess_b = np.zeros(nb_ctrl)
-        if braked and warm_start.brake_N is not None:
-            guess_b = (
-                np.interp(t_ws + tf0 * (t_grid + 0.5 * h), ws_time, warm_start.brake_N)
-                / train.brake_max_force_N
-            )
-        lbw[:nx] = ubw[:nx] = x_start / scale
-        w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b, [tf0]]), lbw, ubw)
-        sol = solver(x0=w0, p=np.concatenate([p, [t0, goal]]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
-        st = solver.stats()
-        iterations += int(st["iter_count"])
-        statuses.append(st["return_status"])
-        n_win = i + 1 if by_position else len(starts)
-        if not st["success"]:
-            where = f" in window {i + 1} (t = {t0:.1f} s, at {pos_here:.0f} m)" if n_win > 1 else ""
-            raise InverseError(
-                f"Ipopt did not converge{where}: status {st['return_status']} after {st['iter_count']} iterations"
-            )
-        objective_sum += float(sol["f"])
-        wopt = np.array(sol["x"]).ravel()
-        z_w = wopt[:nz].reshape(nx, n_int * d + 1, order="F") * scale[:, None]
-        # Ipopt relaxes bounds by a relative 1e-8 (bound_relax_factor): the controls are
-        # put back inside theirs, so that no sample of a brake force is negative.
-        wopt[nz:] = np.clip(wopt[nz:], lbw[nz:], ubw[nz:])
-        v_w = wopt[nz : nz + nv] * v_scale
-        h_w = h * wopt[i_tf]
-        if not by_position and last and len(starts) > 1 and float(finish_position(z_w[:, -1])) < finish_m:
-            # The optimum arrives later than the warm start: one more window, until the
-            # finish is passed.
-            starts.append(starts[i] + n_int - overlap_n)
-            last = False
-        keep = n_int if last else (n_int - overlap_n if by_position else starts[i + 1] - starts[i])
-        z_parts.append(z_w[:, : keep * d + (1 if last else 0)])
-        v_parts.append(v_w[: keep + (1 if (continuous and last) else 0)])
-        t_parts.append(t0 + h_w * np.arange(keep + (1 if last else 0)))
-        if braked:
-            b_parts.append(wopt[nz + nv : i_tf][:keep] * train.brake_max_force_N)
-        x_start = z_w[:, keep * d]
-        if n_win > 1 or not last:
-            log.info(
-                "window %d: %s in %d iterations, t = %.1f s, %.0f m%s", i + 1, st["return_status"],
-                st["iter_count"], t0, pos_here, f", intervals of {h_w:.3g} s" if by_position else "",
-            )  # fmt: skip
-        t0 += keep * h_w
-        i += 1
-        if last:
-            break
-        if i >= max_windows:
-            raise InverseError(
-                f"the optimal trajectory has not reached the finish ({finish_m:.1f} m) after {i} windows, "
-                f"t = {t0:.1f} s: it is at {float(finish_position(x_start)):.1f} m"
-            )
     t_solve = time.perf_counter()
-    log.debug(
-        "ipopt timing (last window): %s", {k: round(v, 3) for k, v in st.items() if k.startswith("t_wall")}
-    )
-    z_opt = np.hstack(z_parts)
-    v_opt = np.concatenate(v_parts)
-    b_opt = np.concatenate(b_parts) if braked else None
+    iterations = split_info.pop("iterations", sum(win.iterations for win in kept))
+    statuses = [win.status for win in kept]
+    # the interval ends of the kept parts (each window's end is the next one's start)
+    z_opt = np.hstack([win.states[:, ::d][:, : None if win.last else -1] for win in kept])
+    t_ends = np.concatenate([win.time_s[: None if win.last else -1] for win in kept])
+    v_opt = np.concatenate([win.voltage_V for win in kept])
+    b_opt = np.concatenate([win.brake_N for win in kept]) if braked else None
     stats = {
         "ipopt_status": statuses[-1]
         if len(set(statuses)) == 1
@@ -800,22 +863,20 @@ def solve_inverse(
         "warm_start_time_s": t_warm - t_start,
         "nlp_variables": int(nw),
         "nlp_constraints": int(g.numel()),
-        "windows": i,
+        "windows": len(kept),
         "intervals": len(v_opt) - (1 if continuous else 0),
         "interval_s": h,
         "windows_by": "position" if by_position else "time",
         "degree": d,
         "voltage_profile": col.voltage_profile,
-        "objective": objective_sum,
+        "objective": sum(win.objective for win in kept),
+        **split_info,
     }
 
     # the NLP trajectory on the interval ends, for comparison with the round trip
-    n_all = len(v_opt) - (1 if continuous else 0)
-    ends = np.arange(0, n_all * d + 1, d)
-    t_ends = np.concatenate(t_parts)
     v_ends = np.append(v_opt, v_opt[-1]) if not continuous else v_opt
     b_ends = np.append(b_opt, b_opt[-1]) if b_opt is not None else None
-    nlp_sol = Solution(long_model, "inverse", t_ends, z_opt[:, ends], v_ends, p, None, None, {}, b_ends)
+    nlp_sol = Solution(long_model, "inverse", t_ends, z_opt, v_ends, p, None, None, {}, b_ends)
     nlp_sol.reference_speed_mps = ref.speed_along(t_ends, nlp_sol.positions_m[long_model.train.front_index])
     roundtrip = simulate_voltage_history(
         model, t_ends, v_opt, "continuous" if continuous else "piecewise_constant", p=p, settings=output,
@@ -834,6 +895,162 @@ def solve_inverse(
         stats["solve_time_s"], stats["build_time_s"],
     )  # fmt: skip
     return InverseResult(nlp_sol, roundtrip, warm_start, stats)
+
+
+@dataclass
+class _Window:
+    """The kept part of one window's optimum: ``states`` at every collocation point of its
+    intervals and at its end, the interval ends' times, the controls per interval."""
+
+    states: np.ndarray
+    time_s: np.ndarray
+    voltage_V: np.ndarray
+    brake_N: np.ndarray | None
+    iterations: int
+    status: str
+    objective: float
+    last: bool
+
+
+def _split_allowed(col: CollocationSettings, by_position: bool, n_total: int, keep_n: int) -> bool:
+    """Whether the windows may be shared between two processes (see ``parallel``)."""
+    if not col.parallel or not by_position or col.window_s is None or n_total < _SPLIT_MIN_WINDOWS * keep_n:
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores >= 2 and "fork" in multiprocessing.get_all_start_methods()
+
+
+def _join_difference(
+    model: TrainModel, warm_start: Solution, scale: np.ndarray, p: np.ndarray
+) -> Callable[[np.ndarray, np.ndarray], float]:
+    """How far apart two states are for joining: every speed and current against its scale,
+    every link force against the largest in the warm start. (The deflections' own scales
+    would not do: they are the bodies' offsets from the front, 1.7 m at the rear of 40
+    wagons, which leave a coupler's deflection, some centimetres, unseen.)"""
+    sl = model.slices()
+    rows = np.r_[sl["v"].start : sl["v"].stop, sl["i"].start : sl["i"].stop]
+    k_forces = model.output_names.index("link_forces_N")
+    forces_ws = warm_start.outputs["link_forces_N"]
+    force_scale = max(float(np.abs(forces_ws).max(initial=0.0)), 1.0)
+
+    def forces(x: np.ndarray) -> np.ndarray:
+        return np.array(model.outputs(x, 0.0, 0.0, p)[k_forces]).ravel()
+
+    def difference(a: np.ndarray, b: np.ndarray) -> float:
+        states = np.abs(a[rows] - b[rows]) / scale[rows]
+        links = np.abs(forces(a) - forces(b)) / force_scale
+        return float(max(states.max(initial=0.0), links.max(initial=0.0)))
+
+    return difference
+
+
+def _split_point(warm_start: Solution, horizon_s: float) -> float | None:
+    """Where the second process starts: a time on the warm start.
+
+    A window's optimum forgets the state it starts from only where the train can follow
+    the reference: at its power limit, a speed it has stays with it (session 6 split the
+    line in its middle, where 40 wagons run at the limit, and the two halves never
+    agreed). So the split lies where the warm start has tracked the reference within
+    ``_SPLIT_TRACKING_MPS`` for ``_SPLIT_SPAN_WINDOWS`` windows either side, as near the
+    journey's middle as that allows (the first process also solves the windows after it
+    until the two agree).
+    """
+    t = warm_start.time_s
+    err = np.abs(warm_start.speed_mps - warm_start.reference_speed_mps)
+    span = _SPLIT_SPAN_WINDOWS * horizon_s
+    # the largest error within +-span of every sample, by a running maximum over the grid
+    dt = float(np.median(np.diff(t)))
+    k = max(1, round(span / dt))
+    padded = np.pad(err, k, constant_values=np.inf)
+    worst = np.lib.stride_tricks.sliding_window_view(padded, 2 * k + 1).max(axis=1)
+    journey = warm_start.journey_time_s
+    ok = (worst < _SPLIT_TRACKING_MPS) & (t > 0.3 * journey) & (t < 0.7 * journey)
+    if not ok.any():
+        return None
+    j = int(np.flatnonzero(ok)[np.argmin(np.abs(t[ok] - 0.5 * journey))])
+    return float(t[j])
+
+
+def _solve_split(
+    windows: Callable[..., Iterator[_Window]],
+    x_initial: np.ndarray,
+    m: int,
+    keep_time_s: float,
+    warm_start: Solution,
+    difference: Callable[[np.ndarray, np.ndarray], float],
+) -> tuple[list[_Window], dict[str, Any]]:
+    """Solve the line's windows in two processes, and join them where they agree.
+
+    A forked process solves windows ``m, m + 1, ...`` to the finish, starting from the warm
+    start's state at the start of window ``m``; this one solves them from the start, and
+    from window ``m`` on compares the state at each of its window ends with the second
+    process's at the same end. The windows' positions are fixed in advance, so window
+    ``j`` is the same problem in both processes but for its initial state; where the
+    two agree to ``_JOIN_TOLERANCE`` (by ``difference``), the second's windows take
+    over. If they never do, this process's own windows are the answer, as without the
+    split.
+    """
+    t_split = m * keep_time_s
+    x_split = np.array(
+        [np.interp(t_split, warm_start.time_s, row) for row in warm_start.states[: len(x_initial)]]
+    )
+    ctx = multiprocessing.get_context("fork")
+    receiver, sender = ctx.Pipe(duplex=False)
+
+    def second_half() -> None:
+        try:
+            message: tuple[str, Any] = ("ok", list(windows(x_split, t_split, m, "second process, window")))
+        except Exception as exc:  # reported to the first process, which solves on alone
+            message = ("error", f"{type(exc).__name__}: {exc}")
+        sender.send(message)
+
+    log.info(
+        "inverse: a second process solves from window %d on (t = %.1f s on the warm start)", m + 1, t_split
+    )
+    worker = ctx.Process(target=second_half, name="rail_ocp inverse, second half", daemon=True)
+    worker.start()
+    sender.close()
+    first: list[_Window] = []
+    second: list[_Window] | None = None
+    checked = m
+    try:
+        for win in windows(x_initial, 0.0, 0):
+            first.append(win)
+            if len(first) <= m:
+                continue
+            if second is None and receiver.poll():
+                status, payload = receiver.recv()
+                if status != "ok":
+                    log.info("inverse: the second process failed (%s); solving on in this one", payload)
+                second = payload if status == "ok" else []
+            if not second:
+                continue
+            for j in range(checked, min(len(first), m + len(second))):
+                ours, theirs = first[j], second[j - m]
+                gap = difference(ours.states[:, -1], theirs.states[:, -1])
+                log.debug("window %d: the second process's end differs by %.2g", j + 1, gap)
+                if gap <= _JOIN_TOLERANCE and not ours.last:
+                    shift = float(ours.time_s[-1] - theirs.time_s[-1])
+                    after = [replace(w, time_s=w.time_s + shift) for w in second[j - m + 1 :]]
+                    info = {
+                        "iterations": sum(w.iterations for w in first) + sum(w.iterations for w in second),
+                        "split_window": m + 1,
+                        "joined_after_window": j + 1,
+                        "join_difference": gap,
+                    }
+                    log.info(
+                        "inverse: the second process's windows from %d on joined (%d windows solved twice)",
+                        j + 2, j + 1 - m,
+                    )  # fmt: skip
+                    return first[: j + 1] + after, info
+            checked = len(first)
+    finally:
+        if worker.is_alive():
+            worker.terminate()
+        worker.join()
+        receiver.close()
+    log.info("inverse: the two processes did not agree before the finish; this one's windows are kept")
+    return first, {"split_window": m + 1, "joined_after_window": None}
 
 
 def _tracking_norms(nlp: Solution, roundtrip: Solution, ref: Reference) -> dict[str, float]:

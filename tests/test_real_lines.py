@@ -509,6 +509,14 @@ def test_inverse_defaults_by_fidelity():
         3.0,
     )
     assert _auto(CollocationSettings(window_s=50.0), heavy).overlap_s == 15.0
+    # the heavy train's windows are shared between two processes, the others' are not
+    assert _auto(CollocationSettings(), heavy).parallel is True
+    assert _auto(CollocationSettings(parallel=False), heavy).parallel is False
+    assert {fid: c.parallel for fid, c in col.items()} == {
+        "multibody": False,
+        "vehicle": False,
+        "point": False,
+    }
     mine = _auto(CollocationSettings(window_s=30.0, overlap_s=8.0), models["multibody"])
     assert (mine.window_s, mine.overlap_s) == (30.0, 8.0)
     assert _auto_ipopt(IpoptSettings(acceptable_tol=1e-3), models["multibody"]).acceptable_tol == 1e-3
@@ -531,6 +539,124 @@ def test_multibody_inverse_on_a_full_scale_line():
     assert res.stats["windows"] >= 3
     assert res.stats["roundtrip_speed_difference_max_mps"] < 0.05
     assert res.roundtrip.journey_time_s <= res.warm_start.journey_time_s + 1.0
+
+
+def test_two_processes_give_the_one_process_answer():
+    # The windows shared between two processes (a forked one from near the journey's
+    # middle, joined where the two agree) give the answer of one process: one loaded
+    # wagon on the whole line, about 5 s each.
+    from rail_ocp.inverse import CollocationSettings, solve_inverse
+
+    model = TrainModel(
+        load_consist("class232_freight", fidelity="vehicle", wagons=1),
+        load_route("ttobench:CH_StGallen_Wil"),
+        ModelOptions(yaw=False),
+    )
+    one = solve_inverse(model, collocation=CollocationSettings(parallel=False))
+    two = solve_inverse(model, collocation=CollocationSettings(parallel=True), warm_start=one.warm_start)
+    assert "split_window" not in one.stats
+    assert two.stats["split_window"] > 1
+    assert two.stats["joined_after_window"] is not None
+    assert two.stats["join_difference"] <= 1e-2
+    assert two.stats["windows"] == one.stats["windows"]
+    assert abs(two.roundtrip.journey_time_s - one.roundtrip.journey_time_s) < 0.5
+    assert two.stats["tracking_rms_mps"] == pytest.approx(one.stats["tracking_rms_mps"], rel=0.02)
+    assert two.stats["roundtrip_speed_difference_max_mps"] < 0.05
+    # the two speed histories, by position, differ by no more than the join allows
+    for res in (one, two):
+        res.front_m = res.nlp.positions_m[model.train.front_index]
+    grid = np.linspace(100.0, min(one.front_m[-1], two.front_m[-1]), 3000)
+    gap = np.interp(grid, one.front_m, one.nlp.speed_mps) - np.interp(grid, two.front_m, two.nlp.speed_mps)
+    assert np.max(np.abs(gap)) < 1e-2 * float(np.max(one.nlp.speed_mps))
+
+
+def _fake_windows(rate: float, fail_second: bool = False, pause_s: float = 0.0):
+    """A stand-in for the inverse's windows: ten of 10 s, each forgetting the state it starts
+    from at ``rate`` (the next start is ``rate x + i``), the voltage the window's number."""
+    import time as _time
+
+    from rail_ocp.inverse import InverseError, _Window
+
+    def windows(x_start, t0, i, name="window"):
+        x = np.array(x_start, dtype=float)
+        while True:
+            if name.startswith("second") and fail_second:
+                raise InverseError("Ipopt did not converge")
+            if not name.startswith("second"):
+                _time.sleep(pause_s)  # this process is the slow one: the second's answer arrives
+            x_next = rate * x + np.array([1.0, 2.0]) * i
+            last = i == 9
+            yield _Window(
+                states=np.column_stack([x, 0.5 * (x + x_next), x_next]),
+                time_s=t0 + np.array([0.0, 10.0]),
+                voltage_V=np.array([float(i)]),
+                brake_N=None,
+                iterations=1,
+                status="Solve_Succeeded",
+                objective=0.0,
+                last=last,
+            )
+            if last:
+                return
+            x, t0, i = x_next, t0 + 10.0, i + 1
+
+    return windows
+
+
+def _joined_histories(kept):
+    volts = np.concatenate([w.voltage_V for w in kept])
+    starts = np.array([w.time_s[0] for w in kept])
+    return volts, starts
+
+
+@pytest.mark.parametrize(
+    ("rate", "fail", "joined"),
+    [(0.5, False, 5), (1.0, False, None), (0.5, True, None)],
+    ids=["agree after three windows", "never agree", "second process fails"],
+)
+def test_two_processes_join_where_they_agree(rate, fail, joined):
+    # The second process starts window 3 (of 0..9) from a state 0.05 off this one's; the
+    # windows halve the difference, so the ends agree to 1 % after window 5 (0.05 / 2^3),
+    # and the second's windows 6..9 take over, shifted to this one's times. A train that
+    # never forgets, or a failed second process, leaves this process's windows.
+    from types import SimpleNamespace
+
+    from rail_ocp.inverse import _solve_split
+
+    windows = _fake_windows(rate, fail_second=fail, pause_s=0.3)
+    alone = list(_fake_windows(rate)(np.zeros(2), 0.0, 0))
+    x_at_3 = alone[2].states[:, -1]
+    warm = SimpleNamespace(time_s=np.array([0.0, 1000.0]), states=np.column_stack([x_at_3, x_at_3]) + 0.05)
+    kept, info = _solve_split(windows, np.zeros(2), 3, 10.0, warm, lambda a, b: float(np.abs(a - b).max()))
+    volts, starts = _joined_histories(kept)
+    assert volts.tolist() == list(range(10))
+    assert np.allclose(np.diff(starts), 10.0)
+    assert info["split_window"] == 4
+    assert info["joined_after_window"] == (None if joined is None else joined + 1)
+    if joined is None:
+        assert all(np.array_equal(a.states, b.states) for a, b in zip(kept, alone, strict=True))
+    else:
+        assert info["join_difference"] <= 1e-2
+        assert info["iterations"] == (joined + 1) + (10 - 3)  # this one's windows 0..5, the second's 3..9
+        # the second process's windows from 6 on, which started off by 0.05 / 2^3 at 6
+        assert np.allclose(kept[joined + 1].states[:, 0], alone[joined].states[:, -1] + 0.05 / 2**3)
+
+
+def test_split_point_where_the_warm_start_tracks():
+    # The second process starts where the warm start follows the reference (here after
+    # 600 s) for two windows either side, as near the middle as that allows; a train that
+    # never keeps up gives no split.
+    from types import SimpleNamespace
+
+    from rail_ocp.inverse import _split_point
+
+    t = np.arange(0.0, 1000.0, 0.5)
+    ref = np.full_like(t, 30.0)
+    speed = np.where(t < 600.0, 25.0, 29.9)
+    warm = SimpleNamespace(time_s=t, speed_mps=speed, reference_speed_mps=ref, journey_time_s=1000.0)
+    assert _split_point(warm, 12.0) == pytest.approx(600.0 + 24.0, abs=0.5)
+    warm.speed_mps = np.full_like(t, 25.0)
+    assert _split_point(warm, 12.0) is None
 
 
 @pytest.mark.slow
