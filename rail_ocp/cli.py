@@ -290,6 +290,13 @@ WindowOpt = Annotated[
         help="Solve in overlapping windows of this length [s] (default: one NLP on short routes; on full-scale lines 50 s, 12 s for a train of more than 50 states such as 40 wagons, 20 s for a multibody train).",
     ),
 ]
+ParallelOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--parallel/--serial",
+        help="Share the windows between two processes (default: for a train of more than 50 states, such as 40 wagons, on a full-scale line).",
+    ),
+]
 DegreeOpt = Annotated[
     int | None,
     typer.Option(
@@ -314,11 +321,13 @@ IterOpt = Annotated[
 
 
 def _nlp_settings(interval: float | None, degree: int | None, voltage_profile: str, regularisation: float,
-                  linear_solver: str, tol: float | None, max_iter: int | None, window: float | None = None) -> tuple[Any, Any]:  # fmt: skip
+                  linear_solver: str, tol: float | None, max_iter: int | None, window: float | None = None,
+                  parallel: bool | None = None) -> tuple[Any, Any]:  # fmt: skip
     from rail_ocp.inverse import CollocationSettings, IpoptSettings
 
     col = CollocationSettings(interval_s=interval, degree=degree, voltage_profile=voltage_profile,
-                              regularisation=regularisation, window_s="auto" if window is None else window)  # fmt: skip
+                              regularisation=regularisation, window_s="auto" if window is None else window,
+                              parallel=parallel)  # fmt: skip
     return col, IpoptSettings(linear_solver=linear_solver, tol=tol, max_iter=max_iter)
 
 
@@ -336,6 +345,7 @@ def inverse(
     tracking: TrackingOpt = "speed",
     interval: IntervalOpt = None,
     window: WindowOpt = None,
+    parallel: ParallelOpt = None,
     degree: DegreeOpt = None,
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
@@ -355,7 +365,7 @@ def inverse(
     _setup_logging(quiet)
     _check_out(out)
     col, ipopt = _nlp_settings(
-        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window
+        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window, parallel
     )
     model = _model(route, train, wagons, load, fidelity)
     result = solve_inverse(
@@ -389,6 +399,7 @@ def compare(
     v_des: VdesOpt = None,
     interval: IntervalOpt = None,
     window: WindowOpt = None,
+    parallel: ParallelOpt = None,
     degree: DegreeOpt = None,
     voltage_profile: VoltProfileOpt = "piecewise_constant",
     regularisation: RegOpt = 1e-4,
@@ -410,7 +421,7 @@ def compare(
     _setup_logging(quiet)
     _check_out(out)
     col, ipopt = _nlp_settings(
-        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window
+        interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window, parallel
     )
     fb = FeedbackSettings(gain_V_per_mps=gain, reference=_reference(sigma, v_des, "auto", "speed"))
     cmp = run_compare(

@@ -307,7 +307,8 @@ def test_error_names_a_file_with_brackets_verbatim(tmp_path, monkeypatch, name):
     [("inverse", "rail_ocp.inverse.solve_inverse"), ("compare", "rail_ocp.compare.compare")],
 )
 def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
-    # `--window` must reach the collocation settings (it was once dropped on the way).
+    # `--window` and `--parallel/--serial` must reach the collocation settings (the window
+    # was once dropped on the way).
     seen = []
 
     class Stop(Exception):
@@ -318,6 +319,10 @@ def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
         raise Stop
 
     monkeypatch.setattr(target, capture)
-    result = runner.invoke(app, [command, "--window", "2.5", "-q", "--out", str(tmp_path)])
+    result = runner.invoke(app, [command, "--window", "2.5", "--serial", "-q", "--out", str(tmp_path)])
     assert isinstance(result.exception, Stop)
-    assert [col.window_s for col in seen] == [2.5]
+    assert [(col.window_s, col.parallel) for col in seen] == [(2.5, False)]
+    seen.clear()
+    result = runner.invoke(app, [command, "--parallel", "-q", "--out", str(tmp_path)])
+    assert isinstance(result.exception, Stop)
+    assert [(col.window_s, col.parallel) for col in seen] == [("auto", True)]
