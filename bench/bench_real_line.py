@@ -99,6 +99,8 @@ INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings / Co
     "point, 40 wagons": (40, "point", 1, {}, {}),
     "vehicle, 40 wagons": (40, "vehicle", 1, {}, {}),  # minutes
     "vehicle, 40 wagons, line x2": (40, "vehicle", 2, {}, {}),
+    # the 40-wagon windows in one process (the default shares them between two)
+    "vehicle, 40 wagons, one process": (40, "vehicle", 1, {}, {"parallel": False}),
     # every wheelset, bogie and carbody a body (264 states per time point): 20 s windows
     "multibody, 40 wagons": (40, "multibody", 1, {}, {}),  # tens of minutes
     # not the default: a longer horizon (200 s windows overlapping by 30 s)
@@ -224,7 +226,8 @@ def inverse_child(case: str) -> None:
             for k in (
                 "ipopt_status", "ipopt_iterations", "windows", "intervals", "nlp_variables", "build_time_s",
                 "solve_time_s", "warm_start_time_s", "total_time_s", "tracking_rms_mps", "tracking_max_after_1s_mps",
-                "roundtrip_tracking_rms_mps", "roundtrip_speed_difference_max_mps",
+                "roundtrip_tracking_rms_mps", "roundtrip_speed_difference_max_mps", "split_window",
+                "joined_after_window", "join_difference",
             )
             if k in s
         }  # fmt: skip
