@@ -108,12 +108,13 @@ class CollocationSettings:
     parallel
         Share windows by position between two processes: a forked one solves from a point
         near the journey's middle, where the warm start tracks the reference, and its
-        windows take over where its states agree with this process's to 1 % of their
-        scales (see ``_solve_split``; needs two cores and ``fork``, and at least 20
-        windows). ``None``: for the trains that get 12 s windows (40 wagons on
-        CH_StGallen_Wil: 35.6 s of solve instead of 64.4 s in the same hour, tracking rms
-        4.533 against 4.531 m/s). With 10 wagons it gained 10 %, with one wagon it lost:
-        their windows are too cheap for the second process to pay.
+        windows take over where the speeds agree with this process's to 1e-3 of their
+        scale, the currents and link forces to 1 % (see ``_solve_split``; needs two
+        cores and ``fork``, and at least 20 windows). ``None``: for the trains that get
+        12 s windows (40 wagons on CH_StGallen_Wil: about 0.6x the time of one process,
+        the same tracking rms to 0.05 %). With 10 wagons it gained 10 % in one run, and
+        with one wagon lost in one and gained in another: their windows are cheap, and
+        the second process's start costs about as much as it saves.
     """
 
     interval_s: float | None = None
@@ -157,11 +158,14 @@ _FINISH_MARGIN_M = 1.0  # the last window by position ends this far beyond the f
 _REST_SPEED_MPS = 0.5  # a window by position starting slower than this has a fixed duration
 # Two processes (see CollocationSettings.parallel): a line of at least this many windows,
 # split where the warm start tracks within this speed for this many windows either side;
-# the halves join where speeds, currents and link forces agree to this fraction of their
-# scales.
+# the halves join where the speeds agree to the first fraction of their scale (0.03 m/s on
+# CH_StGallen_Wil, below the round trip's agreement with the NLP), the currents and link
+# forces to the second (a speed 0.23 m/s off at a join put 0.2 m/s between the NLP and its
+# round trip on the line twice over).
 _SPLIT_MIN_WINDOWS = 20
 _SPLIT_TRACKING_MPS = 0.5
 _SPLIT_SPAN_WINDOWS = 2.0
+_JOIN_SPEED_TOLERANCE = 1e-3
 _JOIN_TOLERANCE = 1e-2
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
 # cost (MUMPS) grows faster than the window's length, and the more so the more states.
@@ -923,12 +927,17 @@ def _split_allowed(col: CollocationSettings, by_position: bool, n_total: int, ke
 def _join_difference(
     model: TrainModel, warm_start: Solution, scale: np.ndarray, p: np.ndarray
 ) -> Callable[[np.ndarray, np.ndarray], float]:
-    """How far apart two states are for joining: every speed and current against its scale,
-    every link force against the largest in the warm start. (The deflections' own scales
-    would not do: they are the bodies' offsets from the front, 1.7 m at the rear of 40
-    wagons, which leave a coupler's deflection, some centimetres, unseen.)"""
+    """How far apart two states are for joining, in units of the tolerances (at most 1:
+    they agree): every speed and current against its scale, every link force against the
+    largest in the warm start. (The deflections' own scales would not do: they are the
+    bodies' offsets from the front, 1.7 m at the rear of 40 wagons, which leave a
+    coupler's deflection, some centimetres, unseen.)"""
     sl = model.slices()
     rows = np.r_[sl["v"].start : sl["v"].stop, sl["i"].start : sl["i"].stop]
+    tolerance = np.r_[
+        np.full(sl["v"].stop - sl["v"].start, _JOIN_SPEED_TOLERANCE),
+        np.full(sl["i"].stop - sl["i"].start, _JOIN_TOLERANCE),
+    ]
     k_forces = model.output_names.index("link_forces_N")
     forces_ws = warm_start.outputs["link_forces_N"]
     force_scale = max(float(np.abs(forces_ws).max(initial=0.0)), 1.0)
@@ -937,8 +946,8 @@ def _join_difference(
         return np.array(model.outputs(x, 0.0, 0.0, p)[k_forces]).ravel()
 
     def difference(a: np.ndarray, b: np.ndarray) -> float:
-        states = np.abs(a[rows] - b[rows]) / scale[rows]
-        links = np.abs(forces(a) - forces(b)) / force_scale
+        states = np.abs(a[rows] - b[rows]) / (scale[rows] * tolerance)
+        links = np.abs(forces(a) - forces(b)) / (force_scale * _JOIN_TOLERANCE)
         return float(max(states.max(initial=0.0), links.max(initial=0.0)))
 
     return difference
@@ -986,8 +995,7 @@ def _solve_split(
     from window ``m`` on compares the state at each of its window ends with the second
     process's at the same end. The windows' positions are fixed in advance, so window
     ``j`` is the same problem in both processes but for its initial state; where the
-    two agree to ``_JOIN_TOLERANCE`` (by ``difference``), the second's windows take
-    over. If they never do, this process's own windows are the answer, as without the
+    two agree (``difference`` at most 1), the second's windows take over. If they never do, this process's own windows are the answer, as without the
     split.
     """
     t_split = m * keep_time_s
@@ -1029,7 +1037,7 @@ def _solve_split(
                 ours, theirs = first[j], second[j - m]
                 gap = difference(ours.states[:, -1], theirs.states[:, -1])
                 log.debug("window %d: the second process's end differs by %.2g", j + 1, gap)
-                if gap <= _JOIN_TOLERANCE and not ours.last:
+                if gap <= 1.0 and not ours.last:
                     shift = float(ours.time_s[-1] - theirs.time_s[-1])
                     after = [replace(w, time_s=w.time_s + shift) for w in second[j - m + 1 :]]
                     info = {

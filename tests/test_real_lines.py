@@ -557,17 +557,18 @@ def test_two_processes_give_the_one_process_answer():
     assert "split_window" not in one.stats
     assert two.stats["split_window"] > 1
     assert two.stats["joined_after_window"] is not None
-    assert two.stats["join_difference"] <= 1e-2
+    assert two.stats["join_difference"] <= 1.0
     assert two.stats["windows"] == one.stats["windows"]
     assert abs(two.roundtrip.journey_time_s - one.roundtrip.journey_time_s) < 0.5
     assert two.stats["tracking_rms_mps"] == pytest.approx(one.stats["tracking_rms_mps"], rel=0.02)
     assert two.stats["roundtrip_speed_difference_max_mps"] < 0.05
-    # the two speed histories, by position, differ by no more than the join allows
+    # the two speed histories, by position, differ by no more than the join allows (the
+    # speeds within 1e-3 of their scale; measured: 0.004 m/s at most)
     for res in (one, two):
         res.front_m = res.nlp.positions_m[model.train.front_index]
     grid = np.linspace(100.0, min(one.front_m[-1], two.front_m[-1]), 3000)
     gap = np.interp(grid, one.front_m, one.nlp.speed_mps) - np.interp(grid, two.front_m, two.nlp.speed_mps)
-    assert np.max(np.abs(gap)) < 1e-2 * float(np.max(one.nlp.speed_mps))
+    assert np.max(np.abs(gap)) < 1e-3 * float(np.max(one.nlp.speed_mps))
 
 
 def _fake_windows(rate: float, fail_second: bool = False, pause_s: float = 0.0):
@@ -627,7 +628,9 @@ def test_two_processes_join_where_they_agree(rate, fail, joined):
     alone = list(_fake_windows(rate)(np.zeros(2), 0.0, 0))
     x_at_3 = alone[2].states[:, -1]
     warm = SimpleNamespace(time_s=np.array([0.0, 1000.0]), states=np.column_stack([x_at_3, x_at_3]) + 0.05)
-    kept, info = _solve_split(windows, np.zeros(2), 3, 10.0, warm, lambda a, b: float(np.abs(a - b).max()))
+    kept, info = _solve_split(
+        windows, np.zeros(2), 3, 10.0, warm, lambda a, b: float(np.abs(a - b).max()) / 1e-2
+    )
     volts, starts = _joined_histories(kept)
     assert volts.tolist() == list(range(10))
     assert np.allclose(np.diff(starts), 10.0)
@@ -636,7 +639,7 @@ def test_two_processes_join_where_they_agree(rate, fail, joined):
     if joined is None:
         assert all(np.array_equal(a.states, b.states) for a, b in zip(kept, alone, strict=True))
     else:
-        assert info["join_difference"] <= 1e-2
+        assert info["join_difference"] <= 1.0
         assert info["iterations"] == (joined + 1) + (10 - 3)  # this one's windows 0..5, the second's 3..9
         # the second process's windows from 6 on, which started off by 0.05 / 2^3 at 6
         assert np.allclose(kept[joined + 1].states[:, 0], alone[joined].states[:, -1] + 0.05 / 2**3)
