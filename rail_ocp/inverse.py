@@ -19,6 +19,10 @@ Transcription
 * Every state, the voltage, the constraints and the objective are scaled to order one:
   deflections by 1e-4 m, speeds by the desired speed, currents by the stall current of a
   steady state, chainage by 10 m; the tracking term is divided by the warm start's.
+* On full-scale lines the journey is solved in overlapping windows, one after the other
+  (``CollocationSettings.window_s``): with a reference by position each is a stretch of
+  route on a schedule fixed in advance, and a heavy train's windows are shared between
+  two processes that join where they agree (``CollocationSettings.parallel``).
 * The yaw states are left out: nothing longitudinal depends on yaw (see model.py), so
   solving without them and re-simulating them under the optimal voltage is exact, and it
   keeps the undamped saddle block of the wheelset yaws out of the KKT matrix.
@@ -29,6 +33,8 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
@@ -109,12 +115,13 @@ class CollocationSettings:
         Share windows by position between two processes: a forked one solves from a point
         near the journey's middle, where the warm start tracks the reference, and its
         windows take over where the speeds agree with this process's to 1e-3 of their
-        scale, the currents and link forces to 1 % (see ``_solve_split``; needs two
-        cores and ``fork``, and at least 20 windows). ``None``: for the trains that get
-        12 s windows (40 wagons on CH_StGallen_Wil: about 0.6x the time of one process,
-        the same tracking rms to 0.05 %). With 10 wagons it gained 10 % in one run, and
-        with one wagon lost in one and gained in another: their windows are cheap, and
-        the second process's start costs about as much as it saves.
+        scale, the currents and link forces to 1 % (see ``_solve_split``; needs Linux,
+        two cores, a single-threaded process to fork, and at least 20 windows).
+        ``None``: for the trains that get 12 s windows (40 wagons on CH_StGallen_Wil:
+        about 0.6x the time of one process, the same tracking rms to 0.05 %). With 10
+        wagons it gained 10 % in one run, and with one wagon lost in one and gained in
+        another: their windows are cheap, and the second process costs about as much as
+        it saves.
     """
 
     interval_s: float | None = None
@@ -920,8 +927,9 @@ def _split_allowed(col: CollocationSettings, by_position: bool, n_total: int, ke
     """Whether the windows may be shared between two processes (see ``parallel``)."""
     if not col.parallel or not by_position or col.window_s is None or n_total < _SPLIT_MIN_WINDOWS * keep_n:
         return False
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return cores >= 2 and "fork" in multiprocessing.get_all_start_methods()
+    if not sys.platform.startswith("linux") or threading.active_count() > 1:
+        return False  # fork is safe only in a single-threaded process (and tried on Linux only)
+    return len(os.sched_getaffinity(0)) >= 2
 
 
 def _join_difference(

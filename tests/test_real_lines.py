@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 
 import numpy as np
 import pandas as pd
@@ -541,6 +543,10 @@ def test_multibody_inverse_on_a_full_scale_line():
     assert res.roundtrip.journey_time_s <= res.warm_start.journey_time_s + 1.0
 
 
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
+    reason="the windows are shared between processes only on Linux with two cores",
+)
 def test_two_processes_give_the_one_process_answer():
     # The windows shared between two processes (a forked one from near the journey's
     # middle, joined where the two agree) give the answer of one process: one loaded
