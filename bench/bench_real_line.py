@@ -101,7 +101,8 @@ INVERSE_CASES = {  # name -> (wagons, fidelity, route copies, IpoptSettings / Co
     "vehicle, 40 wagons, line x2": (40, "vehicle", 2, {}, {}),
     # the 40-wagon windows in one process (the default shares them between two)
     "vehicle, 40 wagons, one process": (40, "vehicle", 1, {}, {"parallel": False}),
-    # every wheelset, bogie and carbody a body (264 states per time point): 20 s windows
+    # every wheelset, bogie and carbody a body (264 states per time point): 20 s windows,
+    # in two processes
     "multibody, 40 wagons": (40, "multibody", 1, {}, {}),  # tens of minutes
     # not the default: a longer horizon (200 s windows overlapping by 30 s)
     "vehicle, 10 wagons, 200 s windows": (10, "vehicle", 1, {}, {"window_s": 200.0, "overlap_s": 30.0}),

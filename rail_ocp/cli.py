@@ -294,7 +294,7 @@ ParallelOpt = Annotated[
     bool | None,
     typer.Option(
         "--parallel/--serial",
-        help="Share the windows between two processes (default: for a train of more than 50 states, such as 40 wagons, on a full-scale line).",
+        help="Share the windows between two processes (default: on a full-scale line, for a train of more than 50 states such as 40 wagons, and for a multibody train).",
     ),
 ]
 DegreeOpt = Annotated[

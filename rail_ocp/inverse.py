@@ -118,7 +118,8 @@ class CollocationSettings:
         scale, the currents and link forces to 1 % (see ``_solve_split``; needs Linux,
         two cores, a single-threaded process to fork, and at least 20 windows).
         ``None``: for the trains that get 12 s windows (40 wagons on CH_StGallen_Wil:
-        about 0.6x the time of one process, the same tracking rms to 0.05 %). With 10
+        about 0.6x the time of one process, the same tracking rms to 0.05 %) and for
+        multibody trains on full-scale lines (40 wagons: 552 s against 984 s). With 10
         wagons it gained 10 % in one run, and with one wagon lost in one and gained in
         another: their windows are cheap, and the second process costs about as much as
         it saves.
@@ -310,7 +311,7 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     """Fill the route-dependent defaults: on the G-scale routes (shorter than 1 km) one NLP
     of 0.05 s intervals of degree 3; on full-scale lines 1 s intervals of degree 2 in 50 s
     windows overlapping by 15 s, 12 s by 3 s for a train of more than 50 longitudinal
-    states (and these in two processes), 20 s by 5 s for a multibody train."""
+    states, 20 s by 5 s for a multibody train (these two in two processes)."""
     short = not full_scale(model)
     multibody = _multibody_on_line(model)
     many = model.n_longitudinal > _MANY_STATES and not short and not multibody
@@ -321,7 +322,7 @@ def _auto(col: CollocationSettings, model: TrainModel) -> CollocationSettings:
     overlap = (
         col.overlap_s if col.overlap_s is not None else (overlap_auto if col.window_s == "auto" else 15.0)
     )
-    parallel = col.parallel if col.parallel is not None else many
+    parallel = col.parallel if col.parallel is not None else (many or multibody)
     return replace(
         col, interval_s=interval, degree=degree, window_s=window, overlap_s=overlap, parallel=parallel
     )

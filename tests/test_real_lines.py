@@ -511,11 +511,12 @@ def test_inverse_defaults_by_fidelity():
         3.0,
     )
     assert _auto(CollocationSettings(window_s=50.0), heavy).overlap_s == 15.0
-    # the heavy train's windows are shared between two processes, the others' are not
+    # the heavy and the multibody trains' windows are shared between two processes, the
+    # others' are not
     assert _auto(CollocationSettings(), heavy).parallel is True
     assert _auto(CollocationSettings(parallel=False), heavy).parallel is False
     assert {fid: c.parallel for fid, c in col.items()} == {
-        "multibody": False,
+        "multibody": True,
         "vehicle": False,
         "point": False,
     }
