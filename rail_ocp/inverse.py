@@ -857,6 +857,7 @@ def solve_inverse(
             windows, x_initial, m, keep_time, warm_start, _join_difference(long_model, warm_start, scale, p)
         )
     t_solve = time.perf_counter()
+    # with two processes, every iteration of both (the windows solved twice included)
     iterations = split_info.pop("iterations", sum(win.iterations for win in kept))
     statuses = [win.status for win in kept]
     # the interval ends of the kept parts (each window's end is the next one's start)
@@ -1003,9 +1004,9 @@ def _solve_split(
     start's state at the start of window ``m``; this one solves them from the start, and
     from window ``m`` on compares the state at each of its window ends with the second
     process's at the same end. The windows' positions are fixed in advance, so window
-    ``j`` is the same problem in both processes but for its initial state; where the
-    two agree (``difference`` at most 1), the second's windows take over. If they never do, this process's own windows are the answer, as without the
-    split.
+    ``j`` is the same problem in both processes but for its initial state; where the two
+    agree (``difference`` at most 1), the second's windows take over. If they never do,
+    this process's own windows are the answer, as without the split.
     """
     t_split = m * keep_time_s
     x_split = np.array(
