@@ -778,21 +778,18 @@ def solve_inverse(
                 t_ws = t0
                 last = i == len(starts) - 1
 
-            def warm(
-                t_local: np.ndarray, t_ws: float = t_ws, tf0: float = tf0, tf1: float = tf1
-            ) -> np.ndarray:
-                """Warm-start times of window-local times at time factor 1."""
-                return (
-                    t_ws + tf0 * np.minimum(t_local, keep_time) + tf1 * np.maximum(t_local - keep_time, 0.0)
-                )
-
-            guess_z = np.vstack([np.interp(warm(t_loc), ws_time, row) for row in ws_states]) / scale[:, None]
+            times = (t_ws, keep_time, tf0, tf1)
+            guess_z = (
+                np.vstack([np.interp(_warm_time(t_loc, *times), ws_time, row) for row in ws_states])
+                / scale[:, None]
+            )
             guess_z[:, 0] = x_start / scale
-            guess_v = np.interp(warm(t_v), ws_time, warm_start.voltage_V) / v_scale
+            guess_v = np.interp(_warm_time(t_v, *times), ws_time, warm_start.voltage_V) / v_scale
             guess_b = np.zeros(nb_ctrl)
             if braked and warm_start.brake_N is not None:
                 guess_b = (
-                    np.interp(warm(t_grid + 0.5 * h), ws_time, warm_start.brake_N) / train.brake_max_force_N
+                    np.interp(_warm_time(t_grid + 0.5 * h, *times), ws_time, warm_start.brake_N)
+                    / train.brake_max_force_N
                 )
             lbw[:nx] = ubw[:nx] = x_start / scale
             w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b, [tf0, tf1]]), lbw, ubw)
@@ -923,6 +920,12 @@ class _Window:
     status: str
     objective: float
     last: bool
+
+
+def _warm_time(t_local: np.ndarray, t_ws: float, keep_s: float, tf_keep: float, tf_over: float) -> np.ndarray:
+    """The warm start's times of a window's local times (at time factor 1): the kept part
+    at one time factor, the overlap after it at the other."""
+    return t_ws + tf_keep * np.minimum(t_local, keep_s) + tf_over * np.maximum(t_local - keep_s, 0.0)
 
 
 def _split_allowed(col: CollocationSettings, by_position: bool, n_total: int, keep_n: int) -> bool:
