@@ -95,8 +95,9 @@ class CollocationSettings:
         ``None``: one NLP over the whole journey; ``"auto"``: that on routes shorter than
         1 km, on full-scale lines 50 s windows overlapping by 15 s; 12 s windows
         overlapping by 3 s for a train of more than 50 states per time point (40 wagons
-        at ``vehicle`` fidelity: the whole of CH_StGallen_Wil in 54-73 s instead of
-        138 s, tracking rms 1.8 % higher, largest coupler force 707 instead of 469 kN);
+        at ``vehicle`` fidelity, in one process: the whole of CH_StGallen_Wil in 54-73 s
+        instead of 138 s, tracking rms 1.8 % higher, largest coupler force 707 instead
+        of 469 kN; see ``parallel``);
         20 s windows overlapping by 5 s for a multibody train (with 40 wagons, 264
         states per time point instead of 88: a 50 s window had not converged after 14
         minutes, 20 s windows took 5-37 iterations, median 6, on CH_StGallen_Wil).
@@ -177,10 +178,10 @@ _JOIN_SPEED_TOLERANCE = 1e-3
 _JOIN_TOLERANCE = 1e-2
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
 # cost (MUMPS) grows faster than the window's length, and the more so the more states.
-# CH_StGallen_Wil, 40 wagons (88 states): 53.6 / 73.4 s against 137.6 s with 50 s windows,
-# tracking rms 4.529 against 4.450 m/s, largest coupler force 707 against 469 kN (the
-# short look-ahead pulls away harder); 10 wagons (28 states) gain less and track worse
-# (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
+# CH_StGallen_Wil, 40 wagons (88 states), one process: 53.6 / 73.4 s against 137.6 s with
+# 50 s windows, tracking rms 4.529 against 4.450 m/s, largest coupler force 707 against
+# 469 kN (the short look-ahead pulls away harder); 10 wagons (28 states) gain less and
+# track worse (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
 _MANY_STATES = 50
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
