@@ -46,7 +46,7 @@ import casadi
 from _common import git_state
 
 from rail_ocp import TrainModel, load_route, load_train, simulate_feedback
-from rail_ocp.inverse import CollocationSettings, IpoptSettings, solve_inverse
+from rail_ocp.ocp.inverse import CollocationSettings, IpoptSettings, solve_inverse
 from rail_ocp.scenario import scenario_dir
 
 HERE = Path(__file__).resolve().parent

@@ -70,13 +70,18 @@ from typing import Any
 import casadi
 from _common import cpu_model, git_state
 
-from rail_ocp.compiled import compiler
-from rail_ocp.consist import load_consist
-from rail_ocp.line_report import DEFAULT_GAIN_V_PER_MPS
-from rail_ocp.model import ModelOptions, TrainModel
-from rail_ocp.reference import ReferenceSettings
+from rail_ocp.model.compiled import compiler
+from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.reference.profiles import ReferenceSettings
+from rail_ocp.reports.line_report import DEFAULT_GAIN_V_PER_MPS
 from rail_ocp.scenario import Route, load_route
-from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, SimulationError, simulate_feedback
+from rail_ocp.scenario.consist import load_consist
+from rail_ocp.simulate.integrate import (
+    FeedbackSettings,
+    IntegratorSettings,
+    SimulationError,
+    simulate_feedback,
+)
 
 HERE = Path(__file__).resolve().parent
 LINE = "ttobench:CH_StGallen_Wil"
@@ -192,7 +197,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def inverse_child(case: str) -> None:
     """Run one exact inverse and print its facts as one JSON line (in a subprocess)."""
-    from rail_ocp.inverse import CollocationSettings, InverseError, IpoptSettings, solve_inverse
+    from rail_ocp.ocp.inverse import CollocationSettings, InverseError, IpoptSettings, solve_inverse
 
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     wagons, fidelity, copies, overrides, col_overrides = INVERSE_CASES[case]

@@ -30,11 +30,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from _common import cpu_model, git_state
 
-from rail_ocp.consist import load_consist
-from rail_ocp.model import ModelOptions, TrainModel
-from rail_ocp.reference import ReferenceSettings
+from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.reference.profiles import ReferenceSettings
 from rail_ocp.scenario import load_route
-from rail_ocp.simulate import (
+from rail_ocp.scenario.consist import load_consist
+from rail_ocp.simulate.integrate import (
     FeedbackSettings,
     IntegratorSettings,
     simulate_feedback,

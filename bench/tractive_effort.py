@@ -9,7 +9,7 @@ Writes ``class232_tractive_effort.png`` and ``class232_tractive_effort.md`` to `
 What is computed
 ----------------
 * The steady tractive effort of the paper's DC-motor model (Eqs. 4-7) at a fixed track
-  voltage, ``TE = A V - B v`` (``rail_ocp.steady.traction_coefficients``), at the maximum
+  voltage, ``TE = A V - B v`` (``rail_ocp.model.steady.traction_coefficients``), at the maximum
   voltage of the scenario and at lower voltages.
 * The same model under the limits a real diesel-electric controller applies. This is a
   POST-PROCESSING of the steady state, not part of the model: at each speed the voltage
@@ -19,9 +19,9 @@ What is computed
   Curtius-Kniffler adhesion of the locomotive's mass. All limits come from the scenario's
   ``[traction_limits]`` table.
 * Top speeds on level track, locomotive alone and with 40 loaded (and 40 empty) wagons:
-  at the maximum voltage with ``rail_ocp.steady.forward_steady``, and under the limits
+  at the maximum voltage with ``rail_ocp.model.steady.forward_steady``, and under the limits
   (the speed where the limited effort meets the Davis resistance, checked against
-  ``rail_ocp.steady.inverse_steady``).
+  ``rail_ocp.model.steady.inverse_steady``).
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rail_ocp.consist import adjust_consist, load_consist
+from rail_ocp.model.steady import forward_steady, inverse_steady, traction_coefficients
 from rail_ocp.scenario import Train, parse_train, scenario_dir
-from rail_ocp.steady import forward_steady, inverse_steady, traction_coefficients
+from rail_ocp.scenario.consist import adjust_consist, load_consist
 
 KMH = 3.6
 NAME = "class232_freight"
@@ -355,7 +355,7 @@ def main() -> None:
         "is taken 3x that of a loaded one (FCalc's empty-hopper factor, see the TOML): above ~66 km/h",
         "each empty wagon then resists more than a loaded one. This is the least certain number here.",
         "",
-        '"At V_max" is `rail_ocp.steady.forward_steady(train, voltage_max_V)`: what the model does',
+        '"At V_max" is `rail_ocp.model.steady.forward_steady(train, voltage_max_V)`: what the model does',
         'with the voltage limit as its only limit. "Limited" is where the limited effort meets',
         "the resistance; `inverse_steady` at that speed returns the voltage of the limit law,",
         "which checks the post-processing against the model's own steady state.",

@@ -1,19 +1,29 @@
 """rail_ocp: how a train must be driven over a route.
 
-The pipeline, one module per stage::
+The pipeline, one sub-package per stage, each importing only those before it::
 
-    scenario (Train, Route)  ->  route (geometry)  ->  model (TrainModel, CasADi)
-        ->  simulate (forward, feedback IS)  |  inverse (collocation NLP, Ipopt)
-        ->  solution  ->  compare / export / plots
+    errors, io (atomic files)
+      ->  scenario (Train, Route: TOML, TTOBench, consists)
+      ->  model (geometry, TrainModel in CasADi, compiled code, steady states, Solution)
+      ->  reference (Eq. (18), speed limits)
+      ->  simulate (forward, feedback IS, stability)
+      ->  ocp (collocation NLP with Ipopt: the exact inverse; compare)
+      ->  reports (export tables, plots, paper reproduction, line report)
+      ->  cli (typer)
 
 See README.md for the command line.
 """
 
-from rail_ocp.model import ModelOptions, TrainModel
-from rail_ocp.reference import ReferenceSettings
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.reference.profiles import ReferenceSettings
 from rail_ocp.scenario import Route, ScenarioError, Train, load_route, load_train
-from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, simulate_feedback, simulate_forward
-from rail_ocp.solution import Solution
+from rail_ocp.simulate.integrate import (
+    FeedbackSettings,
+    IntegratorSettings,
+    simulate_feedback,
+    simulate_forward,
+)
 
 __version__ = "0.1.0"
 

@@ -104,7 +104,7 @@ def _setup_logging(quiet: bool) -> None:
 
 
 def _reference(sigma: float, v_des: float | None, profile: str, tracking: str) -> Any:
-    from rail_ocp.reference import ReferenceSettings
+    from rail_ocp.reference.profiles import ReferenceSettings
 
     return ReferenceSettings(profile=profile, sigma_per_s=sigma, desired_speed_mps=v_des, tracking=tracking)
 
@@ -123,9 +123,9 @@ FidelityOpt = Annotated[
 def _model(
     route: str, train: str, wagons: int | None = None, load: str | None = None, fidelity: str = "multibody"
 ) -> Any:
-    from rail_ocp.consist import load_consist
-    from rail_ocp.model import ModelOptions, TrainModel
+    from rail_ocp.model.train_model import ModelOptions, TrainModel
     from rail_ocp.scenario import load_route
+    from rail_ocp.scenario.consist import load_consist
 
     # Yaw states only where bodies turn relative to each other; otherwise yaw = track heading.
     options = ModelOptions(yaw=fidelity == "multibody")
@@ -153,7 +153,8 @@ def _print_summary(summary: dict[str, Any], title: str) -> None:
 def _write(
     sol: Any, out: Path, name: str, plot: bool, quiet: bool, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
-    from rail_ocp.export import solution_frame, summary, write_csv, write_json
+    from rail_ocp.io.files import write_csv, write_json
+    from rail_ocp.reports.export import solution_frame, summary
 
     frame = solution_frame(sol)
     summ = summary(sol) | (extra or {})
@@ -163,7 +164,7 @@ def _write(
                 row.pop(key, None)
     figures = []
     if plot:
-        from rail_ocp.plots import plot_solution
+        from rail_ocp.reports.plots import plot_solution
 
         figures = plot_solution(sol, out, name)
     write_csv(frame, out / f"{name}.csv")
@@ -193,7 +194,7 @@ def forward(
     quiet: QuietOpt = False,
 ) -> None:
     """Forward simulation at a constant track voltage (paper Figs. 4-6)."""
-    from rail_ocp.simulate import IntegratorSettings, simulate_forward
+    from rail_ocp.simulate.integrate import IntegratorSettings, simulate_forward
 
     _setup_logging(quiet)
     model = _model(route, train, wagons, load, fidelity)
@@ -228,7 +229,7 @@ def feedback(
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback inverse simulation, V = K (v_ref - v) (paper Eq. 17, Figs. 7-10)."""
-    from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, simulate_feedback
+    from rail_ocp.simulate.integrate import FeedbackSettings, IntegratorSettings, simulate_feedback
 
     _setup_logging(quiet)
     fb = FeedbackSettings(
@@ -243,7 +244,7 @@ def feedback(
 
 def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
     """Critical gain of the linearised loop, and a saturated limit cycle in the run."""
-    from rail_ocp.stability import critical_gain, detect_limit_cycle
+    from rail_ocp.simulate.stability import critical_gain, detect_limit_cycle
 
     log = logging.getLogger("rail_ocp.cli")
     section = model.route.sections[0][0]
@@ -323,7 +324,7 @@ IterOpt = Annotated[
 def _nlp_settings(interval: float | None, degree: int | None, voltage_profile: str, regularisation: float,
                   linear_solver: str, tol: float | None, max_iter: int | None, window: float | None = None,
                   parallel: bool | None = None) -> tuple[Any, Any]:  # fmt: skip
-    from rail_ocp.inverse import CollocationSettings, IpoptSettings
+    from rail_ocp.ocp.inverse import CollocationSettings, IpoptSettings
 
     col = CollocationSettings(interval_s=interval, degree=degree, voltage_profile=voltage_profile,
                               regularisation=regularisation, window_s="auto" if window is None else window,
@@ -359,8 +360,8 @@ def inverse(
     quiet: QuietOpt = False,
 ) -> None:
     """The exact inverse: direct collocation of the model, solved with Ipopt."""
-    from rail_ocp.inverse import solve_inverse
-    from rail_ocp.simulate import IntegratorSettings
+    from rail_ocp.ocp.inverse import solve_inverse
+    from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
     _check_out(out)
@@ -413,10 +414,10 @@ def compare(
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback IS and the exact inverse on one scenario, side by side."""
-    from rail_ocp.compare import compare as run_compare
-    from rail_ocp.compare import compare_frame
-    from rail_ocp.export import write_csv, write_json
-    from rail_ocp.simulate import FeedbackSettings, IntegratorSettings
+    from rail_ocp.io.files import write_csv, write_json
+    from rail_ocp.ocp.compare import compare as run_compare
+    from rail_ocp.ocp.compare import compare_frame
+    from rail_ocp.simulate.integrate import FeedbackSettings, IntegratorSettings
 
     _setup_logging(quiet)
     _check_out(out)
@@ -433,7 +434,7 @@ def compare(
     )
     frame = compare_frame(cmp)
     if plot:
-        from rail_ocp.plots import plot_overlay
+        from rail_ocp.reports.plots import plot_overlay
 
         plot_overlay(
             [cmp.feedback, cmp.inverse.roundtrip],
@@ -491,8 +492,8 @@ def sweep_gain(
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback IS converging to the exact inverse as the gain grows (error ~ 1/K)."""
-    from rail_ocp.compare import sweep_gain as run_sweep
-    from rail_ocp.export import write_csv, write_json
+    from rail_ocp.io.files import write_csv, write_json
+    from rail_ocp.ocp.compare import sweep_gain as run_sweep
 
     _setup_logging(quiet)
     _check_out(out)
@@ -508,7 +509,7 @@ def sweep_gain(
         _reference(sigma, v_des, "auto", "speed"),
     )
     if plot:
-        from rail_ocp.plots import plot_sweep
+        from rail_ocp.reports.plots import plot_sweep
 
         plot_sweep(frame, summ, out)
     write_csv(frame, out / "sweep_gain.csv")
@@ -545,7 +546,7 @@ def reproduce(
     quiet: QuietOpt = False,
 ) -> None:
     """Regenerate results/paper_reproduction.md: every figure of the paper beside ours."""
-    from rail_ocp.reproduce import write_reproduction
+    from rail_ocp.reports.reproduce import write_reproduction
 
     _setup_logging(quiet)
     _check_out(out)
@@ -573,11 +574,11 @@ def route_command(
     r = load_route(route)
     paths = []
     if plot:
-        from rail_ocp.route_plot import plot_route
+        from rail_ocp.reports.route_plot import plot_route
 
         paths += plot_route(r, out, f"route_{r.name}")
     if export_json is not None:
-        from rail_ocp.ttobench import write_ttobench
+        from rail_ocp.scenario.ttobench import write_ttobench
 
         paths.append(write_ttobench(r, export_json))
     if quiet:
@@ -598,7 +599,7 @@ def route_command(
 def list_scenarios() -> None:
     """List the shipped routes and trains."""
     from rail_ocp.scenario import known_routes, known_trains
-    from rail_ocp.ttobench import known_ttobench
+    from rail_ocp.scenario.ttobench import known_ttobench
 
     console.print("routes: " + ", ".join(known_routes()))
     console.print("TTOBench tracks (--route ttobench:<ID>): " + ", ".join(known_ttobench()))

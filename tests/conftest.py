@@ -14,7 +14,7 @@ from rail_ocp import (
     simulate_feedback,
     simulate_forward,
 )
-from rail_ocp.inverse import solve_inverse
+from rail_ocp.ocp.inverse import solve_inverse
 
 # The two runs of the paper (§2.4, §2.5, §3): 5.6 V forward, and feedback with K = 500.
 FORWARD_VOLTAGE_V = 5.6
@@ -23,7 +23,7 @@ FEEDBACK_GAIN_V_PER_MPS = 500.0
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_code_cache(tmp_path_factory):
-    """Compiled models (rail_ocp.compiled) go to a directory of this session, not to the
+    """Compiled models (rail_ocp.model.compiled) go to a directory of this session, not to the
     user's cache: every session starts cold, as on a fresh machine. Runs wait for the
     compiler instead of leaving it working in the background (the default outside the
     tests), so that no compiler outlives the session and every run is the same."""

@@ -304,7 +304,7 @@ def test_error_names_a_file_with_brackets_verbatim(tmp_path, monkeypatch, name):
 
 @pytest.mark.parametrize(
     ("command", "target"),
-    [("inverse", "rail_ocp.inverse.solve_inverse"), ("compare", "rail_ocp.compare.compare")],
+    [("inverse", "rail_ocp.ocp.inverse.solve_inverse"), ("compare", "rail_ocp.ocp.compare.compare")],
 )
 def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
     # `--window` and `--parallel/--serial` must reach the collocation settings (the window

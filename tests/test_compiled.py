@@ -1,4 +1,4 @@
-"""The model as compiled C code (rail_ocp.compiled): the same numbers as CasADi's
+"""The model as compiled C code (rail_ocp.model.compiled): the same numbers as CasADi's
 interpreted model, a cache that is reused and checked, and a clean fallback where no
 compiler works."""
 
@@ -11,12 +11,17 @@ import numpy as np
 import pytest
 from test_real_lines import _first_km
 
-from rail_ocp import compiled as comp
-from rail_ocp.consist import load_consist
 from rail_ocp.errors import SettingsError
-from rail_ocp.model import ModelOptions, TrainModel
+from rail_ocp.model import compiled as comp
+from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.scenario import load_route
-from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, SimulationError, simulate_feedback
+from rail_ocp.scenario.consist import load_consist
+from rail_ocp.simulate.integrate import (
+    FeedbackSettings,
+    IntegratorSettings,
+    SimulationError,
+    simulate_feedback,
+)
 
 needs_cc = pytest.mark.skipif(comp.compiler() is None, reason="no C compiler")
 
@@ -90,7 +95,7 @@ def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog
     library.write_bytes(b"not a shared library")
     monkeypatch.undo()
     monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
-    with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
         fast = comp.Compiled(model.ode_integrator, check).get()  # detected, deleted, built again
     assert "deleting it" in caplog.text
     assert fast is not None and library.stat().st_size > 1000
@@ -100,7 +105,7 @@ def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog
 def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
     model = _model()
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
-    with caplog.at_level(logging.WARNING, logger="rail_ocp.compiled"):
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
         assert model.ode_compiled.get() is None
     assert "compiling ode_integrator with" in caplog.text and "failed" in caplog.text
     assert list(cache.iterdir()) == []  # neither a library nor the build directory is left
@@ -179,7 +184,7 @@ def test_voltage_history_at_constant_voltage_is_the_forward_simulation(cache, co
     """The round trip's integrator (``simulate_voltage_history``) hands CVODES the same
     function as the forward simulation; a constant voltage, held piecewise or as the
     continuous state, gives the forward run's speeds."""
-    from rail_ocp.simulate import simulate_forward, simulate_voltage_history
+    from rail_ocp.simulate.integrate import simulate_forward, simulate_voltage_history
 
     if compile and comp.compiler() is None:
         pytest.skip("no C compiler")

@@ -2,7 +2,7 @@
 
 The fidelities must agree in steady state: on level (or constant-gradient) straight track
 the internal link forces cancel, so the multibody, vehicle and point trains must reach the
-speed of rail_ocp.steady.forward_steady, and with it the same tractive force (= total
+speed of rail_ocp.model.steady.forward_steady, and with it the same tractive force (= total
 resistance, so a vehicle whose Davis resistance were lost or counted twice would show).
 """
 
@@ -14,7 +14,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from rail_ocp.consist import (
+from rail_ocp.errors import SettingsError
+from rail_ocp.model.steady import forward_steady
+from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.scenario import ScenarioError, load_route, load_train
+from rail_ocp.scenario.consist import (
     FIDELITIES,
     POINT_BODY,
     adjust_consist,
@@ -23,11 +27,7 @@ from rail_ocp.consist import (
     reduce_fidelity,
     vehicle_body_name,
 )
-from rail_ocp.errors import SettingsError
-from rail_ocp.model import ModelOptions, TrainModel
-from rail_ocp.scenario import ScenarioError, load_route, load_train
-from rail_ocp.simulate import IntegratorSettings, simulate_forward
-from rail_ocp.steady import forward_steady
+from rail_ocp.simulate.integrate import IntegratorSettings, simulate_forward
 
 FULL = "class232_freight"
 PAPER = "br232_gondola"

@@ -1,5 +1,5 @@
-"""The exact inverse (rail_ocp.inverse), its round trip, the feedback IS's convergence to
-it (rail_ocp.compare), the loop's stability (rail_ocp.stability) and the commands
+"""The exact inverse (rail_ocp.ocp.inverse), its round trip, the feedback IS's convergence to
+it (rail_ocp.ocp.compare), the loop's stability (rail_ocp.simulate.stability) and the commands
 ``inverse``, ``compare`` and ``sweep-gain`` (issue #3).
 
 Every expected value below comes from the paper's equations worked by hand (constants
@@ -22,17 +22,24 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-import rail_ocp.compare
+import rail_ocp.ocp.compare
 from rail_ocp import IntegratorSettings, TrainModel, simulate_feedback
 from rail_ocp.cli import app
-from rail_ocp.compare import compare, fit_slope, sweep_gain
 from rail_ocp.errors import SettingsError
-from rail_ocp.export import solution_frame, write_csv
-from rail_ocp.inverse import CollocationSettings, InverseError, InverseResult, IpoptSettings, solve_inverse
+from rail_ocp.io.files import write_csv
+from rail_ocp.model.steady import feedback_steady, inverse_steady
+from rail_ocp.ocp.compare import compare, fit_slope, sweep_gain
+from rail_ocp.ocp.inverse import (
+    CollocationSettings,
+    InverseError,
+    InverseResult,
+    IpoptSettings,
+    solve_inverse,
+)
+from rail_ocp.reports.export import solution_frame
 from rail_ocp.scenario import parse_route
-from rail_ocp.simulate import simulate_voltage_history
-from rail_ocp.stability import _Linearisation, analyse_loop, critical_gain
-from rail_ocp.steady import feedback_steady, inverse_steady
+from rail_ocp.simulate.integrate import simulate_voltage_history
+from rail_ocp.simulate.stability import _Linearisation, analyse_loop, critical_gain
 
 # ----------------------------------------------------------------- the paper's constants
 R_ARMATURE_OHM = 1.5  # §2.2, Eq. (6)
@@ -533,10 +540,10 @@ def test_compare_aligns_histories_on_different_grids(model, monkeypatch):
     # h = 0.025 s NLP has: compared at equal times, the two voltage histories are one.
     other = simulate_feedback(model, settings=IntegratorSettings(dt_s=0.0125))
     fake = InverseResult(nlp=other, roundtrip=other, warm_start=other, stats={})
-    monkeypatch.setattr(rail_ocp.compare, "solve_inverse", lambda *args, **kwargs: fake)
+    monkeypatch.setattr(rail_ocp.ocp.compare, "solve_inverse", lambda *args, **kwargs: fake)
     cmp = compare(model)
     assert cmp.summary["voltage_difference_rms_V"] < 0.01
-    frame = rail_ocp.compare.compare_frame(cmp)
+    frame = rail_ocp.ocp.compare.compare_frame(cmp)
     inv = np.interp(frame["time_s"], other.time_s, other.voltage_V)
     live = (frame["time_s"] > 0.1) & (frame["time_s"] <= other.time_s[-1])  # past the jump at t = 0
     assert np.abs(frame["inverse_voltage_V"][live] - inv[live]).max() < 0.01

@@ -19,13 +19,13 @@ import pytest
 from typer.testing import CliRunner
 
 from rail_ocp.cli import app
-from rail_ocp.consist import load_consist
 from rail_ocp.errors import SettingsError
-from rail_ocp.model import ModelOptions, TrainModel
-from rail_ocp.reference import Reference, ReferenceSettings
+from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.reference.profiles import Reference, ReferenceSettings
 from rail_ocp.scenario import Route, load_route
-from rail_ocp.simulate import FeedbackSettings, simulate_feedback
-from rail_ocp.ttobench import known_ttobench
+from rail_ocp.scenario.consist import load_consist
+from rail_ocp.scenario.ttobench import known_ttobench
+from rail_ocp.simulate.integrate import FeedbackSettings, simulate_feedback
 
 TRACKS = known_ttobench()
 CURRENT_TOL_A = 1e-6  # rectifier: currents of hundreds of amperes, >= 0 to this
@@ -364,7 +364,7 @@ section = "descent"
 
 
 def test_line_report_writes_its_files_and_balances_energy(tmp_path):
-    from rail_ocp.line_report import write_line_report
+    from rail_ocp.reports.line_report import write_line_report
 
     route = tmp_path / "short_line.toml"
     route.write_text(SHORT_LINE_TOML)
@@ -463,7 +463,7 @@ def test_inverse_heavy_train_does_not_wait_at_the_start():
     # windows by time, 10 wagons never left the start; with a free duration from rest, the
     # train waited 80 s. Windows by position (from rest, of the warm start's duration)
     # must get it there no later than its feedback warm start.
-    from rail_ocp.inverse import solve_inverse
+    from rail_ocp.ocp.inverse import solve_inverse
 
     route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 3000.0)
     model = TrainModel(
@@ -486,7 +486,7 @@ def test_inverse_defaults_by_fidelity():
     # On a full-scale line a multibody train gets shorter windows and Ipopt's acceptable
     # tolerance (50 s windows did not converge with 40 wagons), a train of many states
     # 12 s windows, a short one keeps 50 s windows; explicit settings are kept.
-    from rail_ocp.inverse import CollocationSettings, IpoptSettings, _auto, _auto_ipopt
+    from rail_ocp.ocp.inverse import CollocationSettings, IpoptSettings, _auto, _auto_ipopt
 
     route = load_route("ttobench:CH_StGallen_Wil")
     models = {
@@ -532,7 +532,7 @@ def test_inverse_defaults_by_fidelity():
 def test_multibody_inverse_on_a_full_scale_line():
     # Every wheelset, bogie and carbody a body, on the first 1.2 km of the line with the
     # defaults: the round trip (with yaw) reproduces the NLP.
-    from rail_ocp.inverse import solve_inverse
+    from rail_ocp.ocp.inverse import solve_inverse
 
     route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 1200.0)
     model = TrainModel(
@@ -552,7 +552,7 @@ def test_two_processes_give_the_one_process_answer():
     # The windows shared between two processes (a forked one from near the journey's
     # middle, joined where the two agree) give the answer of one process: one loaded
     # wagon on the whole line, about 5 s each.
-    from rail_ocp.inverse import CollocationSettings, solve_inverse
+    from rail_ocp.ocp.inverse import CollocationSettings, solve_inverse
 
     model = TrainModel(
         load_consist("class232_freight", fidelity="vehicle", wagons=1),
@@ -583,7 +583,7 @@ def _fake_windows(rate: float, fail_second: bool = False, pause_s: float = 0.0):
     from at ``rate`` (the next start is ``rate x + i``), the voltage the window's number."""
     import time as _time
 
-    from rail_ocp.inverse import InverseError, _Window
+    from rail_ocp.ocp.inverse import InverseError, _Window
 
     def windows(x_start, t0, i, name="window"):
         x = np.array(x_start, dtype=float)
@@ -629,7 +629,7 @@ def test_two_processes_join_where_they_agree(rate, fail, joined):
     # never forgets, or a failed second process, leaves this process's windows.
     from types import SimpleNamespace
 
-    from rail_ocp.inverse import _solve_split
+    from rail_ocp.ocp.inverse import _solve_split
 
     windows = _fake_windows(rate, fail_second=fail, pause_s=0.3)
     alone = list(_fake_windows(rate)(np.zeros(2), 0.0, 0))
@@ -658,7 +658,7 @@ def test_split_point_where_the_warm_start_tracks():
     # never keeps up gives no split.
     from types import SimpleNamespace
 
-    from rail_ocp.inverse import _split_point
+    from rail_ocp.ocp.inverse import _split_point
 
     t = np.arange(0.0, 1000.0, 0.5)
     ref = np.full_like(t, 30.0)
@@ -681,8 +681,8 @@ def test_inverse_cli_runs_on_every_ttobench_track(track, tmp_path):
 def test_stability_check_finds_the_steady_state_of_a_full_scale_train():
     # The steady state of the loop (Newton) used to fail for full-scale trains: its
     # absolute residual test cannot be met by di/dt rows of hundreds of volts over mH.
-    from rail_ocp.stability import analyse_loop, critical_gain
-    from rail_ocp.steady import feedback_steady
+    from rail_ocp.model.steady import feedback_steady
+    from rail_ocp.simulate.stability import analyse_loop, critical_gain
 
     route = load_route("ttobench:CH_StGallen_Wil")
     model = TrainModel(
@@ -693,7 +693,7 @@ def test_stability_check_finds_the_steady_state_of_a_full_scale_train():
     assert loop.stable
     # The speed of the linearisation point is the closed-form steady state of Eq. (17)
     # with the model's forces, on the section's mid-point gradient.
-    from rail_ocp.stability import _Linearisation, _section_point
+    from rail_ocp.simulate.stability import _Linearisation, _section_point
 
     lin = _Linearisation(model)
     s, grad = _section_point(lin.model, section)
@@ -710,7 +710,7 @@ def test_stability_check_finds_the_steady_state_of_a_full_scale_train():
 
 
 def test_integration_method_defaults_and_validation():
-    from rail_ocp.simulate import IntegratorSettings, resolved
+    from rail_ocp.simulate.integrate import IntegratorSettings, resolved
 
     line = TrainModel(
         load_consist("class232_freight", fidelity="vehicle", wagons=1),
@@ -728,7 +728,7 @@ def test_integration_method_defaults_and_validation():
 def test_adams_and_bdf_agree_on_a_full_scale_line():
     # Two integrators of the same ODE, each at a tolerance tighter than the defaults:
     # their difference bounds the integration error of either.
-    from rail_ocp.simulate import IntegratorSettings
+    from rail_ocp.simulate.integrate import IntegratorSettings
 
     route = _first_km(load_route("ttobench:CH_StGallen_Wil"), 4000.0)
     model = TrainModel(

@@ -13,8 +13,9 @@ import pandas as pd
 import pytest
 
 from rail_ocp import TrainModel, load_route, simulate_forward
-from rail_ocp.export import solution_frame, write_csv
-from rail_ocp.steady import feedback_steady, forward_steady, traction_coefficients
+from rail_ocp.io.files import write_csv
+from rail_ocp.model.steady import feedback_steady, forward_steady, traction_coefficients
+from rail_ocp.reports.export import solution_frame
 
 FORWARD_VOLTAGE_V = 5.6  # the fixtures' runs (conftest.py): 5.6 V forward ...
 FEEDBACK_GAIN_V_PER_MPS = 500.0  # ... and feedback with K = 500

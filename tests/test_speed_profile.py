@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.route import RouteGeometry
+from rail_ocp.model.geometry import RouteGeometry
+from rail_ocp.reference.speed_limits import SpeedProfile, SpeedProfileSettings
 from rail_ocp.scenario import Route, load_route
-from rail_ocp.speed_profile import SpeedProfile, SpeedProfileSettings
-from rail_ocp.ttobench import known_ttobench
+from rail_ocp.scenario.ttobench import known_ttobench
 
 PAPER_TRAIN_LENGTH_M = 1.275  # br232_gondola, front to rear body
 ROUTES = ["test", *(f"ttobench:{track}" for track in known_ttobench())]
@@ -484,7 +484,7 @@ def test_without_brakes_the_profile_is_unchanged(hills):
 )
 def test_brakes_too_weak_for_the_descent(descent, caplog, brakes_mps2, message):
     settings = SpeedProfileSettings(train_length_m=FREIGHT_TRAIN_M, brake_deceleration_mps2=brakes_mps2)
-    with caplog.at_level(logging.WARNING, logger="rail_ocp.speed_profile"):
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.reference.speed_limits"):
         profile = SpeedProfile(descent, settings)
     assert message in caplog.text
     np.testing.assert_array_equal(profile.braking_rates_mps2, 0.05)  # the floor

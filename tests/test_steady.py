@@ -13,7 +13,12 @@ import math
 
 import pytest
 
-from rail_ocp.steady import feedback_steady, forward_steady, inverse_steady, traction_coefficients
+from rail_ocp.model.steady import (
+    feedback_steady,
+    forward_steady,
+    inverse_steady,
+    traction_coefficients,
+)
 
 # ----------------------------------------------------------------- the paper's constants
 R_ARMATURE_OHM = 1.5  # §2.2, Eq. (6)

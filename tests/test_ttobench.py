@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rail_ocp.route import RouteGeometry
+from rail_ocp.model.geometry import RouteGeometry
 from rail_ocp.scenario import Route, ScenarioError, load_route, scenario_dir
-from rail_ocp.ttobench import (
+from rail_ocp.scenario.ttobench import (
     DEFAULT_SMOOTHING_LENGTH_M,
     known_ttobench,
     load_ttobench,
@@ -504,7 +504,7 @@ def test_export_merges_repeats_but_not_repeated_clothoids() -> None:
 
 @pytest.mark.parametrize("spec", ["test", "ttobench:CH_StGallen_Wil"])
 def test_plot_route_writes_pngs(spec: str, tmp_path: Path) -> None:
-    from rail_ocp.route_plot import plot_route
+    from rail_ocp.reports.route_plot import plot_route
 
     paths = plot_route(load_route(spec), tmp_path, prefix="r")
     assert [p.name for p in paths] == ["r_profile.png", "r_plan.png"]

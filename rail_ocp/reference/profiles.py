@@ -96,7 +96,7 @@ class Reference:
         :attr:`rail_ocp.scenario.Train.brake_deceleration_mps2`. Given, the braking curves
         of the ``"speed_limits"`` profile brake at the rate the brakes give on the gradient
         under the train, at most ``braking_mps2``
-        (:attr:`rail_ocp.speed_profile.SpeedProfileSettings.brake_deceleration_mps2`);
+        (:attr:`rail_ocp.reference.speed_limits.SpeedProfileSettings.brake_deceleration_mps2`);
         ``None`` brakes at ``braking_mps2`` everywhere.
     """
 
@@ -120,7 +120,7 @@ class Reference:
                     f"limit fraction {settings.limit_fraction} leaves no margin for the smooth reference's "
                     "overshoot at the corners (up to ~0.1 %); use at most 0.99"
                 )
-            from rail_ocp.speed_profile import SpeedProfile, SpeedProfileSettings
+            from rail_ocp.reference.speed_limits import SpeedProfile, SpeedProfileSettings
 
             self.profile = SpeedProfile(
                 route,

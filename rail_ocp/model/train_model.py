@@ -37,8 +37,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from rail_ocp.compiled import Compiled
-from rail_ocp.route import RouteGeometry
+from rail_ocp.model.compiled import Compiled
+from rail_ocp.model.geometry import RouteGeometry
 from rail_ocp.scenario import Route, Train
 
 __all__ = ["ModelOptions", "TrainModel"]
@@ -181,7 +181,7 @@ class TrainModel:
     @cached_property
     def ode_compiled(self) -> Compiled:
         """:attr:`ode_integrator` and its Jacobian as compiled C code
-        (:class:`rail_ocp.compiled.Compiled`: ``ode_compiled.get()`` is the function, or
+        (:class:`rail_ocp.model.compiled.Compiled`: ``ode_compiled.get()`` is the function, or
         ``None`` where it cannot be compiled; built once per model and kept in a cache on
         disk). The same values and Jacobian to rounding."""
         # a check point away from rest, so that every term of the model is exercised

@@ -14,8 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rail_ocp.export import write_atomic
-from rail_ocp.solution import Solution
+from rail_ocp.io.files import write_atomic
+from rail_ocp.model.solution import Solution
 
 __all__ = ["plot_overlay", "plot_solution", "save_figure"]
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from rail_ocp.model import TrainModel
-from rail_ocp.solution import Solution
-from rail_ocp.steady import feedback_steady
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.steady import feedback_steady
+from rail_ocp.model.train_model import TrainModel
 
 __all__ = ["LimitCycle", "LoopAnalysis", "analyse_loop", "critical_gain", "detect_limit_cycle"]
 

@@ -13,13 +13,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from rail_ocp.inverse import CollocationSettings, InverseResult, IpoptSettings, solve_inverse
-from rail_ocp.model import TrainModel
-from rail_ocp.reference import ReferenceSettings
-from rail_ocp.simulate import FeedbackSettings, IntegratorSettings, simulate_feedback
-from rail_ocp.solution import Solution
-from rail_ocp.stability import critical_gain, detect_limit_cycle
-from rail_ocp.steady import inverse_steady
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.steady import inverse_steady
+from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.inverse import CollocationSettings, InverseResult, IpoptSettings, solve_inverse
+from rail_ocp.reference.profiles import ReferenceSettings
+from rail_ocp.simulate.integrate import FeedbackSettings, IntegratorSettings, simulate_feedback
+from rail_ocp.simulate.stability import critical_gain, detect_limit_cycle
 
 __all__ = ["PAPER", "Comparison", "compare", "compare_frame", "fit_slope", "sweep_gain"]
 
@@ -158,7 +158,7 @@ def sweep_gain(
     """Feedback IS at each gain: the steady-voltage error against the exact inverse.
 
     The exact steady voltage on each section follows in closed form from the force
-    balance at the desired speed (:func:`rail_ocp.steady.inverse_steady`). Each gain is
+    balance at the desired speed (:func:`rail_ocp.model.steady.inverse_steady`). Each gain is
     marked stable or unstable by the linearised loop (:mod:`rail_ocp.stability`) and by
     what the simulation did: a saturated limit cycle is reported, never averaged.
     """

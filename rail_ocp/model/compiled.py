@@ -7,7 +7,7 @@ compiled, they take about 12 and 40 us. Compiling takes 5-7 s with 40 wagons, so
 library is kept in a cache keyed by a hash of the function itself
 (:meth:`casadi.Function.serialize`, which holds the tables, the equations and the custom
 Jacobian) and is built only once per model: either while the caller waits, or in a
-detached process (``python -m rail_ocp.compiled``) for later runs.
+detached process (``python -m rail_ocp.model.compiled``) for later runs.
 
 CasADi's own ``jit`` option regenerates and recompiles the code in every process and
 leaves caching to ``ccache``; this module is that cache. Without a C compiler, or if the
@@ -121,7 +121,7 @@ class Compiled:
 
 
 def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> None:
-    """Start ``python -m rail_ocp.compiled`` on the serialized ``fun``, detached, unless a
+    """Start ``python -m rail_ocp.model.compiled`` on the serialized ``fun``, detached, unless a
     build of the same library is already running (a lock file younger than the compile
     timeout)."""
     lock = library.with_name(f".{library.stem}.lock")
@@ -137,7 +137,7 @@ def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> None
             return
         fun.save(str(source))
         subprocess.Popen(
-            [sys.executable, "-m", "rail_ocp.compiled", str(source), str(library), str(lock), *cc],
+            [sys.executable, "-m", "rail_ocp.model.compiled", str(source), str(library), str(lock), *cc],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -215,7 +215,7 @@ def _agrees(ext: ca.Function, fun: ca.Function, inputs: list[np.ndarray]) -> boo
 
 
 def _main(argv: list[str]) -> int:
-    """The background build: ``python -m rail_ocp.compiled SOURCE LIBRARY LOCK CC...``."""
+    """The background build: ``python -m rail_ocp.model.compiled SOURCE LIBRARY LOCK CC...``."""
     source, library, lock, *cc = argv
     try:
         fun = ca.Function.load(source)

@@ -1,4 +1,4 @@
-"""Export: solutions as tables (pandas), summaries as JSON, and atomic writes.
+"""Export: solutions as tables (pandas) and summaries as JSON-ready dictionaries.
 
 Every file is written to a temporary file beside its target and renamed into place, so a
 failed or interrupted run never leaves a half-written CSV and never damages an earlier
@@ -7,20 +7,15 @@ result. Commands compute everything first and write last.
 
 from __future__ import annotations
 
-import json
-import math
-import os
-import tempfile
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from rail_ocp.solution import Solution
+from rail_ocp.io.files import clean_json
+from rail_ocp.model.solution import Solution
 
-__all__ = ["column_name", "solution_frame", "summary", "write_atomic", "write_csv", "write_json"]
+__all__ = ["column_name", "solution_frame", "summary"]
 
 
 def column_name(name: str) -> str:
@@ -74,18 +69,6 @@ def solution_frame(sol: Solution) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float | np.floating):
-        return None if not math.isfinite(float(value)) else float(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
-
-
 def summary(sol: Solution) -> dict[str, Any]:
     """Journey time, energy, steady values per section and the curve's speed dip."""
     model = sol.model
@@ -127,7 +110,7 @@ def summary(sol: Solution) -> dict[str, Any]:
         "sections": sections,
     }
     out |= {k: v for k, v in sol.info.items() if not isinstance(v, np.ndarray)}
-    return _clean(out)
+    return clean_json(out)
 
 
 def _max_coupler_force(sol: Solution) -> float | None:
@@ -135,50 +118,3 @@ def _max_coupler_force(sol: Solution) -> float | None:
     if not idx:
         return None
     return float(np.abs(sol.outputs["link_forces_N"][idx]).max())
-
-
-def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.is_dir():
-        raise IsADirectoryError(f"{path} is a directory, cannot write a file there")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_csv(frame: pd.DataFrame, path: Path) -> Path:
-    """Write a table atomically, numbers to 10 significant digits."""
-
-    def write(tmp: Path) -> None:
-        numeric = all(
-            pd.api.types.is_numeric_dtype(dt) and not pd.api.types.is_bool_dtype(dt) for dt in frame.dtypes
-        )
-        if numeric:
-            # numpy's writer is 4-6x faster than pandas' for an all-numeric table
-            with tmp.open("w") as fh:
-                fh.write(",".join(frame.columns) + "\n")
-                np.savetxt(fh, frame.to_numpy(dtype=float), fmt="%.10g", delimiter=",")
-        else:
-            frame.to_csv(tmp, index=False, float_format="%.10g")
-
-    return write_atomic(path, write)
-
-
-def write_json(data: dict[str, Any], path: Path) -> Path:
-    """Write a JSON document atomically."""
-    return write_atomic(path, lambda tmp: tmp.write_text(json.dumps(_clean(data), indent=2) + "\n"))

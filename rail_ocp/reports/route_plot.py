@@ -15,8 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rail_ocp.plots import save_figure
-from rail_ocp.route import RouteGeometry
+from rail_ocp.model.geometry import RouteGeometry
+from rail_ocp.reports.plots import save_figure
 from rail_ocp.scenario import Route
 
 __all__ = ["plot_route"]

@@ -18,9 +18,9 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
-from rail_ocp.model import TrainModel
-from rail_ocp.reference import Reference, ReferenceSettings
-from rail_ocp.solution import Solution
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.train_model import TrainModel
+from rail_ocp.reference.profiles import Reference, ReferenceSettings
 
 __all__ = [
     "FeedbackSettings",
@@ -369,7 +369,7 @@ def feedback_control(
     ``A`` the steady traction per volt, so the demand passes from traction to braking
     without a jump or a dead band.
     """
-    from rail_ocp.steady import traction_coefficients
+    from rail_ocp.model.steady import traction_coefficients
 
     speed = model.x[model.slices()["v"]][model.ref]
     front = model.body_positions_expr(model.x)[model.train.front_index]

@@ -32,7 +32,7 @@ position,
     b(s) = min( braking_mps2,  brake_fraction * (d + g sin(theta_mean(s))) ),
 
 where ``theta_mean(s)`` is the slope of the mean gradient under the train, over front
-positions ``[s - l, s]`` (:meth:`rail_ocp.route.RouteGeometry.mean_gradient_at`, the
+positions ``[s - l, s]`` (:meth:`rail_ocp.model.geometry.RouteGeometry.mean_gradient_at`, the
 smoothed gradient the model sees, for a train of evenly spread mass). ``brake_fraction``
 (0.8) keeps a margin so that the controller need not saturate the brakes to follow the
 curve, and covers the heavier locomotive and the brakes' build-up, which the mean does not
@@ -110,7 +110,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.route import RouteGeometry
+from rail_ocp.model.geometry import RouteGeometry
 from rail_ocp.scenario import Route
 
 __all__ = ["SpeedProfile", "SpeedProfileSettings", "window_min_limit"]

@@ -44,9 +44,10 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
-from rail_ocp.model import TrainModel
-from rail_ocp.reference import Reference, ReferenceSettings
-from rail_ocp.simulate import (
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.train_model import TrainModel
+from rail_ocp.reference.profiles import Reference, ReferenceSettings
+from rail_ocp.simulate.integrate import (
     FeedbackSettings,
     IntegratorSettings,
     SimulationError,
@@ -56,7 +57,6 @@ from rail_ocp.simulate import (
     simulate_feedback,
     simulate_voltage_history,
 )
-from rail_ocp.solution import Solution
 
 __all__ = ["CollocationSettings", "InverseError", "InverseResult", "IpoptSettings", "solve_inverse"]
 

@@ -55,7 +55,9 @@ from pathlib import Path
 from typing import Any
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.scenario import Body, Link, Motor, ScenarioError, Train, known_trains, parse_train, scenario_dir
+from rail_ocp.scenario.loader import parse_train
+from rail_ocp.scenario.shipped import known_trains, scenario_dir
+from rail_ocp.scenario.types import Body, Link, Motor, ScenarioError, Train
 
 __all__ = [
     "FIDELITIES",

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from rail_ocp.model import TrainModel
+from rail_ocp.model.train_model import TrainModel
 
 __all__ = ["SectionSteady", "Solution"]
 

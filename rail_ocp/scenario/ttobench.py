@@ -42,8 +42,9 @@ import re
 from pathlib import Path
 from typing import Any
 
-from rail_ocp.export import write_atomic
-from rail_ocp.scenario import Route, ScenarioError, scenario_dir
+from rail_ocp.io.files import write_atomic
+from rail_ocp.scenario.shipped import scenario_dir
+from rail_ocp.scenario.types import Route, ScenarioError
 
 __all__ = [
     "DEFAULT_SMOOTHING_LENGTH_M",
