@@ -4,10 +4,21 @@ compiler works."""
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import os
+import shutil
+import socket
+import stat
 import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import ClassVar
 
+import casadi as ca
 import numpy as np
+import psutil
 import pytest
 from test_real_lines import _first_km
 
@@ -23,6 +34,7 @@ from rail_ocp.simulate.integrate import (
     simulate_feedback,
 )
 
+REPO = Path(__file__).resolve().parents[1]
 needs_cc = pytest.mark.skipif(comp.compiler() is None, reason="no C compiler")
 
 
@@ -80,26 +92,332 @@ def test_feedback_is_the_same_with_compiled_code(cache):
     assert fast.finish_time_s == pytest.approx(slow.finish_time_s, abs=1e-6)
 
 
+# A function of three states that compiles in a fraction of a second, for the cache's tests;
+# the same source in the tests' processes and in the subprocesses they start.
+TINY = """
+import casadi as ca
+import numpy as np
+import psutil
+from rail_ocp.model import compiled as comp
+x, u = ca.SX.sym("x", 3), ca.SX.sym("u")
+fun = ca.Function("tiny", [x, u], [ca.vertcat(x[1], -SCALE * x[0] * u, ca.sin(x[2]) * u)])
+tiny = comp.Compiled(fun, [np.array([1.0, 2.0, 3.0]), np.array(0.5)])
+"""
+
+
+def _tiny(scale: float = 1.0) -> comp.Compiled:
+    namespace: dict = {}
+    exec(TINY.replace("SCALE", repr(scale)), namespace)
+    return namespace["tiny"]
+
+
+def _library(compiled: comp.Compiled, folder) -> Path:
+    """Where ``compiled``'s library is cached (the key of rail_ocp.model.compiled)."""
+    key = hashlib.sha256()
+    for part in (ca.__version__, " ".join(comp.compiler() + list(comp.FLAGS)), compiled.fun.serialize()):
+        key.update(part.encode())
+    return Path(folder) / f"{compiled.fun.name()}_{key.hexdigest()[:32]}.so"
+
+
+def _run_tiny(cache, mode: str = "wait", prefix: list[str] | None = None) -> subprocess.CompletedProcess:
+    """A fresh process that asks the cache in ``cache`` for the tiny function's library
+    (``mode`` "wait" or "background") and prints what it got; its log's warnings on stderr."""
+    script = (
+        "import logging, sys\n"
+        "logging.basicConfig(level=logging.WARNING, format='%(levelname)s %(message)s')\n"
+        + TINY.replace("SCALE", "1.0")
+        + f"got = tiny.get(background={mode == 'background'})\n"
+        "print(None if got is None else got.class_name())\n"
+    )
+    env = {**os.environ, "RAIL_OCP_CACHE_DIR": str(cache), "PYTHONPATH": str(REPO)}
+    return subprocess.run(
+        [*(prefix or []), sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120
+    )
+
+
+def _warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def _wait_for_background_build(cache) -> None:
+    deadline = time.monotonic() + 60.0
+    while list(cache.glob(".*.lock")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not list(cache.glob(".*.lock")), "the background build did not finish"
+
+
+@pytest.fixture
+def built(cache, tmp_path_factory):
+    """The cache holding the tiny function's library, compiled in another folder and
+    copied: this process has loaded it there, never here (damaging a library that a
+    process has loaded kills that process with SIGBUS)."""
+    origin = tmp_path_factory.mktemp("origin")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RAIL_OCP_CACHE_DIR", str(origin))
+        assert _tiny().get() is not None
+    shutil.copytree(origin, cache, dirs_exist_ok=True)
+    return _library(_tiny(), cache)
+
+
 @needs_cc
-def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog):
-    model = _model()
-    check = [model.initial_state(), np.array(500.0), np.array(0.0), model.p0]
-    assert comp.Compiled(model.ode_integrator, check).get() is not None
-    (library,) = cache.glob("ode_integrator_*.so")
+def test_library_is_reused_and_a_garbage_one_is_never_loaded(built, cache, monkeypatch, caplog):
+    library = built
+    tiny = _tiny()
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again although the library is cached")
 
-    monkeypatch.setattr(subprocess, "run", no_compiler)
-    assert comp.Compiled(model.ode_integrator, check).get() is not None  # from the cache
+    with monkeypatch.context() as mp:
+        mp.setattr(subprocess, "run", no_compiler)
+        assert _tiny().get() is not None  # from the cache
     library.write_bytes(b"not a shared library")
-    monkeypatch.undo()
-    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    loads = []
+    external = ca.external
+    monkeypatch.setattr(ca, "external", lambda *a: loads.append(a) or external(*a))
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
-        fast = comp.Compiled(model.ode_integrator, check).get()  # detected, deleted, built again
-    assert "deleting it" in caplog.text
+        assert _tiny().get(background=True) is None  # detected; interpreted meanwhile
+    _wait_for_background_build(cache)
+    (warning,) = _warnings(caplog)  # one line, which says what is wrong
+    assert str(library) in warning and "SHA-256 is not the one recorded" in warning
+    assert "No such file" not in warning
+    assert loads == []  # the garbage was never handed to the loader
+    fast = _tiny().get()  # the background build replaced it
     assert fast is not None and library.stat().st_size > 1000
-    np.testing.assert_array_equal(np.array(fast(*check)), np.array(model.ode_integrator(*check)))
+    np.testing.assert_array_equal(np.array(fast(*tiny.check_inputs)), np.array(tiny.fun(*tiny.check_inputs)))
+
+
+@needs_cc
+def test_truncated_library_falls_back_instead_of_a_bus_error(built, cache):
+    """A library cut short (a power cut before its data reached the disk) killed every
+    later run with SIGBUS (exit status 135, no message) while it was loaded; its digest
+    is checked first, so the run interprets the model, says why, and exits 0."""
+    library = built
+    with open(library, "r+b") as fh:
+        fh.truncate(library.stat().st_size // 2)
+    run = _run_tiny(cache, "background")
+    assert run.returncode == 0, (run.returncode, run.stderr)  # not 135 (SIGBUS)
+    assert run.stdout.strip() == "None"  # interpreted this time
+    (warning,) = run.stderr.strip().splitlines()
+    assert warning.startswith(f"WARNING cannot use {library} (its SHA-256 is not the one recorded")
+    assert warning.endswith("tiny is interpreted while it is compiled again in the background")
+    _wait_for_background_build(cache)
+    run = _run_tiny(cache, "wait")  # the next run loads the rebuilt library, silently
+    assert (run.returncode, run.stdout.strip(), run.stderr) == (0, "External", "")
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("owner", "mode", "reason"),
+    [
+        (4242, 0o700, "belongs to uid 4242, not to this user"),
+        (None, 0o777, "is writable by other users (mode 777"),
+        (None, 0o1777, "is writable by other users (mode 1777"),
+        (None, 0o770, "is writable by other users (mode 770"),
+    ],
+    ids=["foreign-owner", "world-writable", "sticky-world-writable", "group-writable"],
+)
+def test_a_cache_others_can_write_is_refused(cache, monkeypatch, caplog, owner, mode, reason):
+    if owner is not None:
+        os.chown(cache, owner, -1)
+    os.chmod(cache, mode)
+    loads = []
+    monkeypatch.setattr(ca, "external", lambda *a: loads.append(a))
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
+        tiny = _tiny()
+        assert tiny.get() is None and tiny.get(background=True) is None
+    (warning,) = _warnings(caplog)  # one line, once
+    assert warning == f"not using the compiled-code cache: {cache} {reason}" + (
+        f" (uid {os.geteuid()}); tiny is interpreted"
+        if owner
+        else "; it must be the user's own, e.g. mode 700); tiny is interpreted"
+    )
+    assert list(cache.iterdir()) == [] and loads == []  # nothing written, nothing loaded
+
+
+def test_a_new_cache_is_private(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path / "new" / "cache"))
+    monkeypatch.setenv("CC", "false")  # no library: only the folder is made
+    _tiny().get()
+    assert stat.S_IMODE(os.stat(tmp_path / "new" / "cache").st_mode) == 0o700
+
+
+def _read_only_works() -> bool:
+    probe = (
+        subprocess.run(["unshare", "-m", "true"], capture_output=True) if shutil.which("unshare") else None
+    )
+    return probe is not None and probe.returncode == 0
+
+
+@needs_cc
+@pytest.mark.skipif(not _read_only_works(), reason="needs `unshare -m` (a private read-only mount)")
+def test_read_only_cache_with_a_bad_library_falls_back(built, cache):
+    """The cache on a read-only file system (a bind mount, in a mount namespace of the
+    run's own): the damaged library can be neither used nor replaced; the run interprets
+    the model with one warning line and exits 0."""
+    library = built
+    library.write_bytes(b"\x7fELF damaged")
+    ro = f'mount --bind {cache} {cache} && mount -o remount,ro,bind {cache} {cache} && exec "$@"'
+    run = _run_tiny(cache, "wait", prefix=["unshare", "-m", "sh", "-c", ro, "sh"])
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "None"
+    (warning,) = run.stderr.strip().splitlines()
+    assert warning.startswith(f"WARNING cannot use {library} (its SHA-256 is not the one recorded")
+    assert "nor compile it again" in warning and "Read-only file system" in warning
+    assert warning.endswith("tiny is interpreted")
+    assert library.read_bytes() == b"\x7fELF damaged"  # (it was read-only indeed)
+
+
+class _FakePopen:
+    """A background build that is started and never runs: it stands for this process."""
+
+    calls: ClassVar[list] = []
+
+    def __init__(self, args, **kwargs):
+        _FakePopen.calls.append(args)
+        self.pid = os.getpid()
+
+
+def _tag(pid: int | None = None) -> str:
+    """How a lock names process ``pid`` (this one by default): host, pid and start time."""
+    pid = os.getpid() if pid is None else pid
+    host = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+    return f"{host}-{pid}-{psutil.Process(pid).create_time():.2f}"
+
+
+def _dead_tag() -> str:
+    child = subprocess.Popen(["sleep", "30"])
+    tag = _tag(child.pid)
+    child.kill()
+    child.wait()
+    return tag
+
+
+@needs_cc
+def test_a_lock_of_a_dead_build_is_taken_over_and_its_leftovers_removed(cache, monkeypatch, caplog):
+    tiny = _tiny()
+    library = _library(tiny, cache)
+    dead = _dead_tag()
+    lock = cache / f".{library.stem}.lock"
+    lock.write_text(dead)  # a build killed a moment ago: its lock is young
+    source = cache / f".{library.stem}.abc123.casadi"
+    source.write_bytes(b"\0" * 1_000_000)
+    build = cache / f".build-{dead}-x1y2z3"
+    build.mkdir()
+    (build / "tiny.c").write_text("/* half written */")
+    monkeypatch.setattr(_FakePopen, "calls", [])
+    monkeypatch.setattr(comp.subprocess, "Popen", _FakePopen)
+    with caplog.at_level(logging.INFO, logger="rail_ocp.model.compiled"):
+        assert tiny.get(background=True) is None
+    assert len(_FakePopen.calls) == 1  # a new build was started at once
+    assert "compiling tiny in the background" in caplog.text
+    assert not source.exists() and not build.exists()
+    assert lock.read_text() == _tag()  # names its (here: this) process
+    # a lock of a live process holds: no second build
+    assert _tiny().get(background=True) is None
+    assert len(_FakePopen.calls) == 1
+    assert lock.exists()
+
+
+@needs_cc
+def test_leftovers_of_a_killed_foreground_build_are_removed(cache):
+    dead = _dead_tag()
+    build = cache / f".build-{dead}-a1b2c3"
+    build.mkdir()
+    (build / "tiny.so").write_bytes(b"\0" * 100_000)
+    orphan = cache / ".tiny_0123.q1w2e3.casadi"  # a background build's, without its lock
+    orphan.write_bytes(b"\0" * 100_000)
+    live = cache / f".build-{_tag()}-d4e5f6"  # this process's: kept
+    live.mkdir()
+    assert _tiny().get() is not None
+    assert not build.exists() and not orphan.exists() and live.exists()
+
+
+@needs_cc
+def test_symbolic_links_in_the_cache_are_never_followed(cache, tmp_path, monkeypatch):
+    """A library elsewhere linked under the library's name is not loaded; links planted
+    at the temporary names of the old cache (the serialized function) and at the manifest
+    are not written through."""
+    elsewhere = tmp_path / "elsewhere"
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(elsewhere))
+    assert _tiny().get() is not None
+    outside = _library(_tiny(), elsewhere)
+    outside_bytes = outside.read_bytes()
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    library = _library(_tiny(), cache)
+    library.symlink_to(outside)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (cache / f".{library.stem}.casadi").symlink_to(victim)
+    (cache / "manifest.json").symlink_to(victim)
+    loads = []
+    external = ca.external
+    monkeypatch.setattr(ca, "external", lambda *a: loads.append(a) or external(*a))
+    with monkeypatch.context() as mp:
+        mp.setattr(_FakePopen, "calls", [])
+        mp.setattr(comp.subprocess, "Popen", _FakePopen)
+        assert _tiny().get(background=True) is None
+        for lock in cache.glob(".*.lock"):
+            lock.unlink()  # the fake build ends
+    assert _tiny().get() is not None  # built here, replacing the link
+    assert not library.is_symlink() and library.is_file()
+    assert all(Path(path).resolve().parent == cache.resolve() for _, path in loads)
+    assert outside.read_bytes() == outside_bytes
+    assert victim.read_text() == "precious"
+    assert not (cache / "manifest.json").is_symlink()
+
+
+@needs_cc
+def test_a_planted_library_is_never_loaded(cache, tmp_path, monkeypatch, caplog):
+    """A library put into the cache under the right name but not built there (no digest
+    was recorded for it) is never loaded, even if it is a valid library."""
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path / "other"))
+    other = _tiny(scale=2.0)  # another function, compiled under the same name
+    assert other.get() is not None
+    planted = _library(other, tmp_path / "other").read_bytes()
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    library = _library(_tiny(), cache)
+    library.write_bytes(planted)
+    loaded = []
+    external = ca.external
+    monkeypatch.setattr(ca, "external", lambda *a: loaded.append(Path(a[1]).read_bytes()) or external(*a))
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
+        fast = _tiny().get()
+    assert planted not in loaded
+    (warning,) = _warnings(caplog)
+    assert (
+        warning == f"cannot use {library} (no digest of it was recorded when it was built); compiled it again"
+    )
+    np.testing.assert_array_equal(
+        np.array(fast(*other.check_inputs)), np.array(_tiny().fun(*other.check_inputs))
+    )
+
+
+@needs_cc
+def test_library_reaches_the_disk_before_its_rename(cache, monkeypatch):
+    """The library's data, then the folder's entry, are synced to the disk (``fsync``)
+    around its rename into place: after a power cut it is there whole or not at all."""
+    events = []
+    fsync, replace = os.fsync, os.replace
+
+    def logged_fsync(fd):
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        fsync(fd)
+
+    def logged_replace(src, dst, **kw):
+        events.append(("replace", str(dst)))
+        replace(src, dst, **kw)
+
+    monkeypatch.setattr(os, "fsync", logged_fsync)
+    monkeypatch.setattr(os, "replace", logged_replace)
+    tiny = _tiny()
+    assert tiny.get() is not None
+    library = str(_library(tiny, cache))
+    renamed = events.index(("replace", library))
+    synced = [
+        i for i, (what, path) in enumerate(events) if what == "fsync" and path.endswith(Path(library).name)
+    ]
+    assert synced and synced[0] < renamed  # the file's data before its rename
+    assert ("fsync", str(cache)) in events[renamed:]  # the folder after it
 
 
 def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
@@ -134,7 +452,7 @@ def test_background_compile_serves_the_next_run(cache, monkeypatch):
         time.sleep(0.2)
     while list(cache.glob(".ode_integrator_*")) and time.monotonic() < deadline:
         time.sleep(0.2)  # the build's lock and serialized function are removed after it
-    assert [p.name for p in cache.iterdir() if p.name.startswith(".")] == []
+    assert [p.name for p in cache.iterdir() if p.name.startswith(".")] == [".guard"]
     model = _model()
     second = simulate_feedback(model, fb)
     assert model.ode_compiled.loaded is not None and model.ode_compiled.loaded.class_name() == "External"

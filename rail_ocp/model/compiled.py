@@ -1,4 +1,4 @@
-"""C code for CasADi functions, compiled once and kept in a cache on disk.
+"""C code for CasADi functions, compiled once and kept in a private cache on disk.
 
 CVODES spends most of a real line's feedback IS in the model's right-hand side and its
 Jacobian. CasADi's virtual machine interprets them (about 45 and 130 us per call with 40
@@ -9,27 +9,52 @@ library is kept in a cache keyed by a hash of the function itself
 Jacobian) and is built only once per model: either while the caller waits, or in a
 detached process (``python -m rail_ocp.model.compiled``) for later runs.
 
+A library in the cache is code that runs in the process, so the cache is guarded:
+
+* the folder must be the user's own and writable by nobody else (it is created 0700);
+  otherwise it is not used at all;
+* the SHA-256 of every library is recorded when it is built, in ``manifest.json`` inside
+  the cache, and a library is loaded only if it is a regular file of the user's whose
+  digest is the recorded one. A truncated file (a power cut before its data reached the
+  disk), a damaged, planted or replaced one, or a symbolic link is never loaded: loading a
+  truncated library kills the process with SIGBUS;
+* a library is compiled in a private temporary folder, synced to the disk, and renamed
+  into place; the manifest is written the same way;
+* a background build holds a lock file that names its process (host, pid and start
+  time), so that a lock of a dead process is taken over at once; the leftovers of killed
+  builds (their locks, serialized functions and build folders) are removed.
+
+Every failure of the cache (no C compiler, a compiler that fails, a refused or read-only
+cache, a library that is not the one built) leaves the caller with the interpreted
+function and at most one warning line; :meth:`Compiled.get` then gives ``None``.
+
 CasADi's own ``jit`` option regenerates and recompiles the code in every process and
-leaves caching to ``ccache``; this module is that cache. Without a C compiler, or if the
-compiler fails, :class:`Compiled` says so in the log and gives ``None``, and the caller
-keeps the interpreted function.
+leaves caching to ``ccache``; this module is that cache.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import hashlib
+import json
 import logging
 import os
 import shlex
 import shutil
+import socket
+import stat
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import psutil
 
 __all__ = ["Compiled", "cache_dir", "compiler"]
 
@@ -39,6 +64,12 @@ log = logging.getLogger(__name__)
 # measurable gain in the right-hand side.
 FLAGS = ("-O1", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 600.0
+MANIFEST = "manifest.json"  # library file name -> SHA-256 recorded when it was built
+GUARD = ".guard"  # flock()ed around the manifest's updates and the locks' take-over
+
+
+class CacheError(Exception):
+    """Why the cache, or one library in it, cannot be used: one line."""
 
 
 def cache_dir() -> Path:
@@ -70,16 +101,15 @@ class Compiled:
         has one) goes into the same library, where CasADi's ``external`` finds it.
     check_inputs
         Inputs at which the compiled function and its Jacobian must reproduce ``fun``'s
-        (to 1e-10 relative) before they are used: a library that does not (a stale or
-        damaged cache entry) is deleted.
+        (to 1e-10 relative) before they are used; a library that does not is built again.
     """
 
     def __init__(self, fun: ca.Function, check_inputs: list[np.ndarray]) -> None:
         self.fun = fun
         self.check_inputs = check_inputs
-        self._library: Path | None = None  # found on first use: hashing costs 0.05-0.3 s
+        self._key: str | None = None  # found on first use: hashing costs 0.05-0.3 s
         self._loaded: ca.Function | None = None
-        self._failed = False  # the compiler failed on it in this process
+        self._failed = False  # the cache or the compiler failed on it in this process
 
     @property
     def loaded(self) -> ca.Function | None:
@@ -89,92 +119,315 @@ class Compiled:
     def get(self, background: bool = False) -> ca.Function | None:
         """The compiled function: from the cache, or compiled now.
 
-        ``background``: where the library is not in the cache yet, compile it in a
-        detached process for later calls and runs, and return ``None`` at once instead of
-        waiting for the compiler. ``None`` also where no C compiler is found, it fails, or
-        the cache cannot be written. A cached library that does not load or does not
-        reproduce ``fun`` is deleted and built again.
+        Parameters
+        ----------
+        background
+            Where the library is not in the cache yet (or the cached one is not the one
+            built), compile it in a detached process for later calls and runs, and return
+            ``None`` at once instead of waiting for the compiler.
+
+        Returns
+        -------
+        casadi.Function or None
+            ``None`` where no C compiler is found or it fails, the cache is refused or
+            cannot be written, or the library is being built in the background; every
+            such case but the last two is one warning line in the log.
         """
         if self._loaded is not None or self._failed:
             return self._loaded
+        name = self.fun.name()
         cc = compiler()
         if cc is None:
-            log.info("no C compiler found (set CC): %s is interpreted by CasADi", self.fun.name())
+            log.info("no C compiler found (set CC): %s is interpreted by CasADi", name)
             return None
-        if self._library is None:
+        folder = cache_dir()
+        try:
+            _private(folder)
+        except (CacheError, OSError) as exc:
+            log.warning("not using the compiled-code cache: %s; %s is interpreted", _line(exc), name)
+            self._failed = True
+            return None
+        if self._key is None:
             key = hashlib.sha256()
             for part in (ca.__version__, " ".join(cc + list(FLAGS)), self.fun.serialize()):
                 key.update(part.encode())
-            self._library = cache_dir() / f"{self.fun.name()}_{key.hexdigest()[:32]}.so"
-        library = self._library
-        if library.exists():
-            self._loaded = _load(self.fun, library, self.check_inputs)
+            self._key = key.hexdigest()[:32]
+        library = folder / f"{name}_{self._key}.so"
+        _clean(folder)
+        problem = None  # what is wrong with the cached library; None where there is none
+        if os.path.lexists(library):
+            self._loaded, problem = _load(self.fun, library, self.check_inputs)
             if self._loaded is not None:
                 return self._loaded
+        found = f"cannot use {library} ({problem})" if problem else None
         if background:
-            _build_in_background(self.fun, cc, library)
+            try:
+                started = _build_in_background(self.fun, cc, library)
+            except (CacheError, OSError) as exc:
+                what = f"{found}; nor" if found else "cannot"
+                log.warning("%s compile %s in the background into %s: %s", what, name, folder, _line(exc))
+                return None
+            if found:
+                log.warning("%s; %s is interpreted while it is compiled again in the background", found, name)
+            elif started:
+                log.info(
+                    "compiling %s in the background into %s; this run interprets it, later ones load it",
+                    name, folder,
+                )  # fmt: skip
+            else:
+                log.info("%s is being compiled in the background; interpreted for now", name)
             return None
-        if _build(self.fun, cc, library.parent, library):
-            self._loaded = _load(self.fun, library, self.check_inputs)
+        error = _build(self.fun, cc, library)
+        if error is None:
+            self._loaded, error = _load(self.fun, library, self.check_inputs)
+        if error is None:
+            if found:
+                log.warning("%s; compiled it again", found)
+        elif found:
+            log.warning("%s, nor compile it again (%s); %s is interpreted", found, error, name)
+        else:
+            log.warning("%s", error)
         self._failed = self._loaded is None
         return self._loaded
 
 
-def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> None:
-    """Start ``python -m rail_ocp.model.compiled`` on the serialized ``fun``, detached, unless a
-    build of the same library is already running (a lock file younger than the compile
-    timeout)."""
-    lock = library.with_name(f".{library.stem}.lock")
-    source = library.with_name(f".{library.stem}.casadi")
-    try:
-        library.parent.mkdir(parents=True, exist_ok=True)
-        if lock.exists() and time.time() - lock.stat().st_mtime >= COMPILE_TIMEOUT_S:
-            lock.unlink(missing_ok=True)  # left by a build that died
-        try:
-            os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-        except FileExistsError:
-            log.info("%s is being compiled in the background; interpreted for now", fun.name())
-            return
-        fun.save(str(source))
-        subprocess.Popen(
-            [sys.executable, "-m", "rail_ocp.model.compiled", str(source), str(library), str(lock), *cc],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            start_new_session=True,
+def _line(exc: BaseException) -> str:
+    """An exception as one line."""
+    text = str(exc).strip().splitlines()
+    return text[-1].strip() if text else type(exc).__name__
+
+
+def _private(folder: Path) -> None:
+    """Create ``folder`` (0700) if it is missing; raise :class:`CacheError` unless it is a
+    folder of this user's that nobody else can write."""
+    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    info = os.stat(folder)  # a symbolic link to a folder: the folder it names counts
+    if not stat.S_ISDIR(info.st_mode):
+        raise CacheError(f"{folder} is not a folder")
+    if info.st_uid != os.geteuid():
+        raise CacheError(f"{folder} belongs to uid {info.st_uid}, not to this user (uid {os.geteuid()})")
+    if info.st_mode & 0o022:
+        raise CacheError(
+            f"{folder} is writable by other users (mode {stat.S_IMODE(info.st_mode):o}; "
+            "it must be the user's own, e.g. mode 700)"
         )
+
+
+# ----------------------------------------------------------------------------- processes
+# A process is named by its host, pid and start time ("tag"): in lock files, and in the
+# names of the temporary files and folders of builds, so that those of a dead process are
+# known as such at once, even if its pid has been given to another process since.
+
+
+def _host() -> str:
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+def _tag(pid: int | None = None) -> str:
+    """The tag of process ``pid`` (this process by default): ``host-pid-start``."""
+    pid = os.getpid() if pid is None else pid
+    return f"{_host()}-{pid}-{psutil.Process(pid).create_time():.2f}"
+
+
+def _dead(tag: str, mtime: float) -> bool:
+    """Whether the process tagged ``tag`` has ended. A tag of another host cannot be
+    checked: it counts as dead once ``mtime`` (of its file) is older than the compile
+    timeout. A tag that does not parse was not written by this module: dead."""
+    try:
+        host, pid, start = tag.split("-")
+        pid_no, start_s = int(pid), float(start)
+    except ValueError:
+        return True
+    if host != _host():
+        return time.time() - mtime >= COMPILE_TIMEOUT_S
+    try:
+        proc = psutil.Process(pid_no)
+        return proc.status() == psutil.STATUS_ZOMBIE or abs(proc.create_time() - start_s) > 0.05
+    except psutil.NoSuchProcess:
+        return True
+    except psutil.Error:  # not ours to inspect: alive
+        return False
+
+
+# ----------------------------------------------------------------------------- files
+
+
+@contextlib.contextmanager
+def _guarded(folder: Path, shared: bool = False) -> Iterator[None]:
+    """Hold the cache's guard lock (``flock``; the kernel releases it when its process
+    dies). A read-only cache without a guard file goes unguarded: nothing can change it."""
+    path = folder / GUARD
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    except OSError:
+        try:
+            fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except FileNotFoundError:
+            yield
+            return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _read_own(path: Path) -> bytes:
+    """The contents of ``path``, a regular file of this user's that nobody else can write
+    (a symbolic link is not followed); :class:`CacheError` or ``OSError`` otherwise."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
     except OSError as exc:
-        log.warning("cannot compile %s in the background into %s: %s", fun.name(), library.parent, exc)
+        if exc.errno == errno.ELOOP:
+            raise CacheError(f"{path.name} is a symbolic link") from None
+        raise
+    try:
+        _check_own(path, os.fstat(fd))
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            return fh.read()
+    finally:
+        os.close(fd)
+
+
+def _check_own(path: Path, info: os.stat_result) -> None:
+    if not stat.S_ISREG(info.st_mode):
+        raise CacheError(f"{path.name} is not a regular file")
+    if info.st_uid != os.geteuid():
+        raise CacheError(f"{path.name} belongs to uid {info.st_uid}")
+    if info.st_mode & 0o022:
+        raise CacheError(f"{path.name} is writable by other users")
+
+
+def _write_private(path: Path, data: bytes) -> None:
+    """Write ``path`` whole or not at all: a new temporary file beside it (created
+    exclusively, 0600), synced to the disk, renamed into place, and the folder synced."""
+    fd, tmp = tempfile.mkstemp(prefix=f".tmp-{_tag()}-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _manifest(folder: Path) -> dict[str, str]:
+    """The recorded digests; empty where the manifest is missing or not this module's."""
+    try:
+        data = json.loads(_read_own(folder / MANIFEST))
+        libraries = data["libraries"]
+        return {str(k): str(v) for k, v in libraries.items()}
+    except (OSError, CacheError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+
+
+def _record(folder: Path, name: str, digest: str) -> None:
+    """Record ``digest`` for library ``name``, and forget libraries no longer there.
+    The caller holds the guard."""
+    libraries = {k: v for k, v in _manifest(folder).items() if os.path.lexists(folder / k)}
+    libraries[name] = digest
+    _write_private(folder / MANIFEST, json.dumps({"libraries": libraries}, indent=1).encode())
+
+
+def _clean(folder: Path) -> None:
+    """Remove the leftovers of builds whose process has ended: build folders, temporary
+    files, locks and the serialized functions of their background builds."""
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
         return
-    log.info(
-        "compiling %s in the background into %s; this run interprets it, later ones load it",
-        fun.name(), library.parent,
-    )  # fmt: skip
+    names = {e.name for e in entries}
+    for entry in entries:
+        with contextlib.suppress(OSError):
+            if entry.name.startswith((".build-", ".tmp-")):  # ".build-TAG-XXXX"
+                tag = entry.name.split("-", 1)[1].rsplit("-", 1)[0]
+                if _dead(tag, entry.stat(follow_symlinks=False).st_mtime):
+                    if entry.is_dir(follow_symlinks=False):
+                        shutil.rmtree(entry.path)
+                    else:
+                        os.unlink(entry.path)
+            elif entry.name.endswith(".lock"):
+                lock = Path(entry.path)
+                if _stale(lock):
+                    with _guarded(folder):
+                        if _stale(lock):
+                            _remove_lock(lock)
+            elif entry.name.endswith(".casadi"):
+                # ".STEM.XXXX.casadi" belongs to the build that holds ".STEM.lock", which
+                # removes it before its lock
+                if f".{entry.name.split('.')[1]}.lock" not in names:
+                    os.unlink(entry.path)
 
 
-def _load(fun: ca.Function, library: Path, check_inputs: list[np.ndarray]) -> ca.Function | None:
-    """The library's function if it loads and reproduces ``fun``; else delete it."""
+def _stale(lock: Path) -> bool:
+    """Whether ``lock`` exists and names no live process."""
     try:
+        info = os.lstat(lock)
+        return _dead(_read_own(lock).decode().strip(), info.st_mtime)
+    except FileNotFoundError:
+        return False
+    except (OSError, CacheError, UnicodeDecodeError):
+        return True
+
+
+def _remove_lock(lock: Path) -> None:
+    """Remove ``lock`` and the serialized functions of its build."""
+    for source in lock.parent.glob(f"{lock.stem}.*.casadi"):
+        source.unlink(missing_ok=True)
+    lock.unlink(missing_ok=True)
+
+
+def _digest_of(path: Path) -> str:
+    """SHA-256 of ``path`` (:func:`_read_own`'s checks)."""
+    return hashlib.sha256(_read_own(path)).hexdigest()
+
+
+# ----------------------------------------------------------------------------- build, load
+
+
+def _load(
+    fun: ca.Function, library: Path, check_inputs: list[np.ndarray]
+) -> tuple[ca.Function | None, str | None]:
+    """The library's function and ``None`` if it is the one built (its digest is the
+    recorded one), loads and reproduces ``fun``; else ``None`` and why not. Nothing that
+    fails the digest is loaded."""
+    folder = library.parent
+    try:
+        with _guarded(folder, shared=True):
+            recorded = _manifest(folder).get(library.name)
+            digest = _digest_of(library)
+        if recorded is None:
+            return None, "no digest of it was recorded when it was built"
+        if digest != recorded:
+            return None, "its SHA-256 is not the one recorded when it was built: damaged or replaced"
         ext = ca.external(fun.name(), str(library))
-        if _agrees(ext, fun, check_inputs):
-            log.info("%s: compiled code from %s", fun.name(), library)
-            return ext
-        problem = f"it does not reproduce {fun.name()}"
-    except RuntimeError as exc:
-        problem = str(exc).strip().splitlines()[-1].strip()
-    log.warning("cannot use %s (%s); deleting it", library, problem)
-    library.unlink(missing_ok=True)
-    return None
+        if not _agrees(ext, fun, check_inputs):
+            return None, f"it does not reproduce {fun.name()}"
+    except (OSError, CacheError, RuntimeError) as exc:
+        return None, _line(exc)
+    log.info("%s: compiled code from %s", fun.name(), library)
+    return ext, None
 
 
-def _build(fun: ca.Function, cc: list[str], folder: Path, library: Path) -> bool:
-    """Generate and compile into ``library``; ``False`` (and a warning) on failure. The
-    library is compiled under a temporary name and renamed, so that a concurrent or
-    interrupted build never leaves a partial file under the cached name."""
+def _build(fun: ca.Function, cc: list[str], library: Path) -> str | None:
+    """Generate and compile into ``library``; ``None``, or why it failed. The library is
+    compiled in a private temporary folder, synced to the disk, its digest recorded, and
+    renamed into place, so that no partial or unrecorded file is ever under its name."""
     start = time.perf_counter()
+    folder = library.parent
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+        with tempfile.TemporaryDirectory(dir=folder, prefix=f".build-{_tag()}-") as tmp:
             gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
             gen.add(fun)
             gen.add(fun.jacobian())
@@ -188,16 +441,57 @@ def _build(fun: ca.Function, cc: list[str], folder: Path, library: Path) -> bool
             )
             if run.returncode != 0:
                 tail = (run.stderr or run.stdout).strip().splitlines()[-3:]
-                log.warning(
-                    "compiling %s with %s failed (exit status %d)%s",
-                    fun.name(), cc[0], run.returncode, ": " + " | ".join(tail) if tail else "",
-                )  # fmt: skip
-                return False
-            os.replace(target, library)
-    except (OSError, subprocess.SubprocessError) as exc:
-        log.warning("compiling %s into %s failed: %s", fun.name(), folder, exc)
-        return False
+                return f"compiling {fun.name()} with {cc[0]} failed (exit status {run.returncode})" + (
+                    ": " + " | ".join(tail) if tail else ""
+                )
+            os.chmod(target, 0o700)
+            with open(target, "rb") as fh:
+                os.fsync(fh.fileno())
+            digest = _digest_of(target)
+            with _guarded(folder):
+                _record(folder, library.name, digest)
+                os.replace(target, library)
+                _fsync_dir(folder)
+    except (OSError, CacheError, subprocess.SubprocessError) as exc:
+        return f"compiling {fun.name()} into {folder} failed: {_line(exc)}"
     log.info("compiled %s in %.1f s into %s", fun.name(), time.perf_counter() - start, library)
+    return None
+
+
+def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> bool:
+    """Start ``python -m rail_ocp.model.compiled`` on the serialized ``fun``, detached;
+    ``False`` if a live process holds the library's lock (is building it already)."""
+    folder = library.parent
+    lock = folder / f".{library.stem}.lock"
+    with _guarded(folder):
+        if _stale(lock):
+            _remove_lock(lock)
+        # the lock is created whole, naming this process, by a hard link (which fails if
+        # the name exists) to a private temporary file
+        claim = folder / f".tmp-{_tag()}-{library.stem}"
+        _write_private(claim, _tag().encode())
+        try:
+            os.link(claim, lock, follow_symlinks=False)
+        except FileExistsError:
+            return False
+        finally:
+            claim.unlink(missing_ok=True)
+        try:
+            fd, source = tempfile.mkstemp(prefix=f".{library.stem}.", suffix=".casadi", dir=folder)
+            with os.fdopen(fd, "w") as fh:
+                fh.write(fun.serialize())
+            child = subprocess.Popen(
+                [sys.executable, "-m", "rail_ocp.model.compiled", source, str(library), str(lock), *cc],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+            with contextlib.suppress(psutil.NoSuchProcess):  # it may have finished already
+                _write_private(lock, _tag(child.pid).encode())
+        except BaseException:
+            _remove_lock(lock)
+            raise
     return True
 
 
@@ -218,8 +512,8 @@ def _main(argv: list[str]) -> int:
     """The background build: ``python -m rail_ocp.model.compiled SOURCE LIBRARY LOCK CC...``."""
     source, library, lock, *cc = argv
     try:
-        fun = ca.Function.load(source)
-        return 0 if _build(fun, cc, Path(library).parent, Path(library)) else 1
+        fun = ca.Function.deserialize(_read_own(Path(source)).decode())
+        return 0 if _build(fun, cc, Path(library)) is None else 1
     finally:
         Path(source).unlink(missing_ok=True)
         Path(lock).unlink(missing_ok=True)
