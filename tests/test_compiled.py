@@ -234,6 +234,21 @@ def test_a_cache_others_can_write_is_refused(cache, monkeypatch, caplog, owner, 
     assert list(cache.iterdir()) == [] and loads == []  # nothing written, nothing loaded
 
 
+@needs_cc
+def test_a_cache_inside_a_folder_others_can_change_is_refused(tmp_path, monkeypatch, caplog):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o777)  # not sticky: another user could swap the cache for their own
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(shared / "cache"))
+    with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
+        assert _tiny().get() is None
+    assert _warnings(caplog) == [
+        f"not using the compiled-code cache: {shared / 'cache'} is inside {shared}, which other users "
+        "can change; tiny is interpreted"
+    ]
+    assert list((shared / "cache").iterdir()) == []
+
+
 def test_a_new_cache_is_private(tmp_path, monkeypatch):
     monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(tmp_path / "new" / "cache"))
     monkeypatch.setenv("CC", "false")  # no library: only the folder is made

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import hashlib
 import json
 import logging
@@ -56,6 +55,11 @@ import casadi as ca
 import numpy as np
 import psutil
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: the guard lock is not taken
+    fcntl = None
+
 __all__ = ["Compiled", "cache_dir", "compiler"]
 
 log = logging.getLogger(__name__)
@@ -66,6 +70,9 @@ FLAGS = ("-O1", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 600.0
 MANIFEST = "manifest.json"  # library file name -> SHA-256 recorded when it was built
 GUARD = ".guard"  # flock()ed around the manifest's updates and the locks' take-over
+
+
+_said: set[str] = set()  # the cache's refusals this process has warned of
 
 
 class CacheError(Exception):
@@ -144,7 +151,9 @@ class Compiled:
         try:
             _private(folder)
         except (CacheError, OSError) as exc:
-            log.warning("not using the compiled-code cache: %s; %s is interpreted", _line(exc), name)
+            message = f"not using the compiled-code cache: {_line(exc)}; {name} is interpreted"
+            log.log(logging.INFO if message in _said else logging.WARNING, message)
+            _said.add(message)  # one warning per process, not one per model
             self._failed = True
             return None
         if self._key is None:
@@ -211,6 +220,12 @@ def _private(folder: Path) -> None:
             f"{folder} is writable by other users (mode {stat.S_IMODE(info.st_mode):o}; "
             "it must be the user's own, e.g. mode 700)"
         )
+    # a folder above that another user can change lets that user swap the cache for one
+    # of their own (a sticky folder such as /tmp does not: its entries are their owners')
+    for parent in folder.resolve().parents:
+        info = os.stat(parent)
+        if info.st_uid not in (0, os.geteuid()) or (info.st_mode & 0o022 and not info.st_mode & stat.S_ISVTX):
+            raise CacheError(f"{folder} is inside {parent}, which other users can change")
 
 
 # ----------------------------------------------------------------------------- processes
@@ -257,6 +272,9 @@ def _guarded(folder: Path, shared: bool = False) -> Iterator[None]:
     """Hold the cache's guard lock (``flock``; the kernel releases it when its process
     dies). A read-only cache without a guard file goes unguarded: nothing can change it."""
     path = folder / GUARD
+    if fcntl is None:
+        yield
+        return
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
     except OSError:
