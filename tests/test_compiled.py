@@ -175,9 +175,11 @@ def test_library_is_reused_and_a_garbage_one_is_never_loaded(built, cache, monke
     external = ca.external
     monkeypatch.setattr(ca, "external", lambda *a: loads.append(a) or external(*a))
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
-        assert _tiny().get(background=True) is None  # detected; interpreted meanwhile
+        again = _tiny()
+        assert again.get(background=True) is None  # detected; interpreted meanwhile
+        again.get(background=True)  # (a run asks at every simulation)
     _wait_for_background_build(cache)
-    (warning,) = _warnings(caplog)  # one line, which says what is wrong
+    (warning,) = _warnings(caplog)  # one line, once, which says what is wrong
     assert str(library) in warning and "SHA-256 is not the one recorded" in warning
     assert "No such file" not in warning
     assert loads == []  # the garbage was never handed to the loader

@@ -72,9 +72,6 @@ MANIFEST = "manifest.json"  # library file name -> SHA-256 recorded when it was 
 GUARD = ".guard"  # flock()ed around the manifest's updates and the locks' take-over
 
 
-_said: set[str] = set()  # the cache's refusals this process has warned of
-
-
 class CacheError(Exception):
     """Why the cache, or one library in it, cannot be used: one line."""
 
@@ -117,11 +114,19 @@ class Compiled:
         self._key: str | None = None  # found on first use: hashing costs 0.05-0.3 s
         self._loaded: ca.Function | None = None
         self._failed = False  # the cache or the compiler failed on it in this process
+        self._said: set[str] = set()  # the warnings given
 
     @property
     def loaded(self) -> ca.Function | None:
         """The compiled function if this process has loaded it, else ``None``."""
         return self._loaded
+
+    def _warn(self, message: str) -> None:
+        """Log ``message`` as a warning the first time, later at INFO level: one warning
+        line per problem, however often a run asks (a run in the background mode asks
+        at every simulation)."""
+        log.log(logging.INFO if message in self._said else logging.WARNING, message)
+        self._said.add(message)
 
     def get(self, background: bool = False) -> ca.Function | None:
         """The compiled function: from the cache, or compiled now.
@@ -136,9 +141,10 @@ class Compiled:
         Returns
         -------
         casadi.Function or None
-            ``None`` where no C compiler is found or it fails, the cache is refused or
-            cannot be written, or the library is being built in the background; every
-            such case but the last two is one warning line in the log.
+            ``None`` where there is no C compiler (said in the log at INFO level), where
+            the compiler fails or the cache is refused, unwritable or holds a library that
+            is not the one built (one warning line per process), and while the library is
+            compiled in the background.
         """
         if self._loaded is not None or self._failed:
             return self._loaded
@@ -151,9 +157,7 @@ class Compiled:
         try:
             _private(folder)
         except (CacheError, OSError) as exc:
-            message = f"not using the compiled-code cache: {_line(exc)}; {name} is interpreted"
-            log.log(logging.INFO if message in _said else logging.WARNING, message)
-            _said.add(message)  # one warning per process, not one per model
+            self._warn(f"not using the compiled-code cache: {_line(exc)}; {name} is interpreted")
             self._failed = True
             return None
         if self._key is None:
@@ -174,10 +178,11 @@ class Compiled:
                 started = _build_in_background(self.fun, cc, library)
             except (CacheError, OSError) as exc:
                 what = f"{found}; nor" if found else "cannot"
-                log.warning("%s compile %s in the background into %s: %s", what, name, folder, _line(exc))
+                self._warn(f"{what} compile {name} in the background into {folder}: {_line(exc)}")
+                self._failed = True
                 return None
             if found:
-                log.warning("%s; %s is interpreted while it is compiled again in the background", found, name)
+                self._warn(f"{found}; {name} is interpreted while it is compiled again in the background")
             elif started:
                 log.info(
                     "compiling %s in the background into %s; this run interprets it, later ones load it",
@@ -191,11 +196,11 @@ class Compiled:
             self._loaded, error = _load(self.fun, library, self.check_inputs)
         if error is None:
             if found:
-                log.warning("%s; compiled it again", found)
+                self._warn(f"{found}; compiled it again")
         elif found:
-            log.warning("%s, nor compile it again (%s); %s is interpreted", found, error, name)
+            self._warn(f"{found}, nor compile it again ({error}); {name} is interpreted")
         else:
-            log.warning("%s", error)
+            self._warn(error)
         self._failed = self._loaded is None
         return self._loaded
 
@@ -293,6 +298,11 @@ def _guarded(folder: Path, shared: bool = False) -> Iterator[None]:
 def _read_own(path: Path) -> bytes:
     """The contents of ``path``, a regular file of this user's that nobody else can write
     (a symbolic link is not followed); :class:`CacheError` or ``OSError`` otherwise."""
+    return _read_own_stat(path)[0]
+
+
+def _read_own_stat(path: Path) -> tuple[bytes, os.stat_result]:
+    """:func:`_read_own`, and the file's status as it was read."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
     except OSError as exc:
@@ -300,9 +310,10 @@ def _read_own(path: Path) -> bytes:
             raise CacheError(f"{path.name} is a symbolic link") from None
         raise
     try:
-        _check_own(path, os.fstat(fd))
+        info = os.fstat(fd)
+        _check_own(path, info)
         with os.fdopen(os.dup(fd), "rb") as fh:
-            return fh.read()
+            return fh.read(), info
     finally:
         os.close(fd)
 
@@ -411,6 +422,10 @@ def _digest_of(path: Path) -> str:
     return hashlib.sha256(_read_own(path)).hexdigest()
 
 
+def _identity(info: os.stat_result) -> tuple[int, ...]:
+    return info.st_dev, info.st_ino, info.st_size, info.st_mtime_ns
+
+
 # ----------------------------------------------------------------------------- build, load
 
 
@@ -419,17 +434,20 @@ def _load(
 ) -> tuple[ca.Function | None, str | None]:
     """The library's function and ``None`` if it is the one built (its digest is the
     recorded one), loads and reproduces ``fun``; else ``None`` and why not. Nothing that
-    fails the digest is loaded."""
+    fails the digest is loaded: the file that is loaded is the one hashed (the same
+    inode, size and time, under the guard that a build takes to replace it)."""
     folder = library.parent
     try:
         with _guarded(folder, shared=True):
             recorded = _manifest(folder).get(library.name)
-            digest = _digest_of(library)
-        if recorded is None:
-            return None, "no digest of it was recorded when it was built"
-        if digest != recorded:
-            return None, "its SHA-256 is not the one recorded when it was built: damaged or replaced"
-        ext = ca.external(fun.name(), str(library))
+            data, info = _read_own_stat(library)
+            if recorded is None:
+                return None, "no digest of it was recorded when it was built"
+            if hashlib.sha256(data).hexdigest() != recorded:
+                return None, "its SHA-256 is not the one recorded when it was built: damaged or replaced"
+            if _identity(os.lstat(library)) != _identity(info):
+                return None, "it was replaced while it was checked"
+            ext = ca.external(fun.name(), str(library))
         if not _agrees(ext, fun, check_inputs):
             return None, f"it does not reproduce {fun.name()}"
     except (OSError, CacheError, RuntimeError) as exc:
