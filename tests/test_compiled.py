@@ -208,6 +208,28 @@ def test_truncated_library_falls_back_instead_of_a_bus_error(built, cache):
 
 
 @needs_cc
+def test_railocp_run_survives_a_truncated_library(cache, tmp_path):
+    """``railocp feedback --compile`` on the paper's test route, after its cached model
+    was cut short: the run died with SIGBUS (exit status 135, no message); now it says
+    so in one warning line, compiles the model again, and writes the same results."""
+    env = {**os.environ, "RAIL_OCP_CACHE_DIR": str(cache), "PYTHONPATH": str(REPO)}
+    cli = [sys.executable, "-m", "rail_ocp.cli", "feedback", "--compile", "--out"]
+    first = subprocess.run([*cli, str(tmp_path / "a")], capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0, first.stderr
+    (library,) = cache.glob("*.so")
+    with open(library, "r+b") as fh:
+        fh.truncate(library.stat().st_size // 2)
+    run = subprocess.run([*cli, str(tmp_path / "b")], capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, (run.returncode, run.stderr)  # not 135 (SIGBUS)
+    (warning,) = [line for line in run.stderr.splitlines() if str(library) in line and "cannot" in line]
+    assert warning == (
+        f"cannot use {library} (its SHA-256 is not the one recorded when it was built: damaged or "
+        "replaced); compiled it again"
+    )
+    assert (tmp_path / "b" / "feedback.csv").read_text() == (tmp_path / "a" / "feedback.csv").read_text()
+
+
+@needs_cc
 @pytest.mark.parametrize(
     ("owner", "mode", "reason"),
     [
@@ -237,10 +259,14 @@ def test_a_cache_others_can_write_is_refused(cache, monkeypatch, caplog, owner, 
 
 
 @needs_cc
-def test_a_cache_inside_a_folder_others_can_change_is_refused(tmp_path, monkeypatch, caplog):
+@pytest.mark.parametrize("linked", [False, True], ids=["folder", "link-to-a-private-folder"])
+def test_a_cache_inside_a_folder_others_can_change_is_refused(tmp_path, monkeypatch, caplog, linked):
     shared = tmp_path / "shared"
     shared.mkdir()
     os.chmod(shared, 0o777)  # not sticky: another user could swap the cache for their own
+    if linked:  # the link could be swapped, though the folder it names is private
+        (tmp_path / "mine").mkdir(mode=0o700)
+        (shared / "cache").symlink_to(tmp_path / "mine")
     monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(shared / "cache"))
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
         assert _tiny().get() is None

@@ -72,7 +72,7 @@ MANIFEST = "manifest.json"  # library file name -> SHA-256 recorded when it was 
 GUARD = ".guard"  # flock()ed around the manifest's updates and the locks' take-over
 
 
-class CacheError(Exception):
+class _CacheError(Exception):
     """Why the cache, or one library in it, cannot be used: one line."""
 
 
@@ -156,7 +156,7 @@ class Compiled:
         folder = cache_dir()
         try:
             _private(folder)
-        except (CacheError, OSError) as exc:
+        except (_CacheError, OSError) as exc:
             self._warn(f"not using the compiled-code cache: {_line(exc)}; {name} is interpreted")
             self._failed = True
             return None
@@ -176,7 +176,7 @@ class Compiled:
         if background:
             try:
                 started = _build_in_background(self.fun, cc, library)
-            except (CacheError, OSError) as exc:
+            except (_CacheError, OSError) as exc:
                 what = f"{found}; nor" if found else "cannot"
                 self._warn(f"{what} compile {name} in the background into {folder}: {_line(exc)}")
                 self._failed = True
@@ -212,25 +212,25 @@ def _line(exc: BaseException) -> str:
 
 
 def _private(folder: Path) -> None:
-    """Create ``folder`` (0700) if it is missing; raise :class:`CacheError` unless it is a
+    """Create ``folder`` (0700) if it is missing; raise :class:`_CacheError` unless it is a
     folder of this user's that nobody else can write."""
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     info = os.stat(folder)  # a symbolic link to a folder: the folder it names counts
     if not stat.S_ISDIR(info.st_mode):
-        raise CacheError(f"{folder} is not a folder")
+        raise _CacheError(f"{folder} is not a folder")
     if info.st_uid != os.geteuid():
-        raise CacheError(f"{folder} belongs to uid {info.st_uid}, not to this user (uid {os.geteuid()})")
+        raise _CacheError(f"{folder} belongs to uid {info.st_uid}, not to this user (uid {os.geteuid()})")
     if info.st_mode & 0o022:
-        raise CacheError(
+        raise _CacheError(
             f"{folder} is writable by other users (mode {stat.S_IMODE(info.st_mode):o}; "
             "it must be the user's own, e.g. mode 700)"
         )
     # a folder above that another user can change lets that user swap the cache for one
     # of their own (a sticky folder such as /tmp does not: its entries are their owners')
-    for parent in folder.resolve().parents:
+    for parent in sorted({*folder.absolute().parents, *folder.resolve().parents}):  # via links too
         info = os.stat(parent)
         if info.st_uid not in (0, os.geteuid()) or (info.st_mode & 0o022 and not info.st_mode & stat.S_ISVTX):
-            raise CacheError(f"{folder} is inside {parent}, which other users can change")
+            raise _CacheError(f"{folder} is inside {parent}, which other users can change")
 
 
 # ----------------------------------------------------------------------------- processes
@@ -297,7 +297,7 @@ def _guarded(folder: Path, shared: bool = False) -> Iterator[None]:
 
 def _read_own(path: Path) -> bytes:
     """The contents of ``path``, a regular file of this user's that nobody else can write
-    (a symbolic link is not followed); :class:`CacheError` or ``OSError`` otherwise."""
+    (a symbolic link is not followed); :class:`_CacheError` or ``OSError`` otherwise."""
     return _read_own_stat(path)[0]
 
 
@@ -307,7 +307,7 @@ def _read_own_stat(path: Path) -> tuple[bytes, os.stat_result]:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            raise CacheError(f"{path.name} is a symbolic link") from None
+            raise _CacheError(f"{path.name} is a symbolic link") from None
         raise
     try:
         info = os.fstat(fd)
@@ -320,11 +320,11 @@ def _read_own_stat(path: Path) -> tuple[bytes, os.stat_result]:
 
 def _check_own(path: Path, info: os.stat_result) -> None:
     if not stat.S_ISREG(info.st_mode):
-        raise CacheError(f"{path.name} is not a regular file")
+        raise _CacheError(f"{path.name} is not a regular file")
     if info.st_uid != os.geteuid():
-        raise CacheError(f"{path.name} belongs to uid {info.st_uid}")
+        raise _CacheError(f"{path.name} belongs to uid {info.st_uid}")
     if info.st_mode & 0o022:
-        raise CacheError(f"{path.name} is writable by other users")
+        raise _CacheError(f"{path.name} is writable by other users")
 
 
 def _write_private(path: Path, data: bytes) -> None:
@@ -357,7 +357,7 @@ def _manifest(folder: Path) -> dict[str, str]:
         data = json.loads(_read_own(folder / MANIFEST))
         libraries = data["libraries"]
         return {str(k): str(v) for k, v in libraries.items()}
-    except (OSError, CacheError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, _CacheError, ValueError, KeyError, TypeError, AttributeError):
         return {}
 
 
@@ -406,7 +406,7 @@ def _stale(lock: Path) -> bool:
         return _dead(_read_own(lock).decode().strip(), info.st_mtime)
     except FileNotFoundError:
         return False
-    except (OSError, CacheError, UnicodeDecodeError):
+    except (OSError, _CacheError, UnicodeDecodeError):
         return True
 
 
@@ -450,7 +450,7 @@ def _load(
             ext = ca.external(fun.name(), str(library))
         if not _agrees(ext, fun, check_inputs):
             return None, f"it does not reproduce {fun.name()}"
-    except (OSError, CacheError, RuntimeError) as exc:
+    except (OSError, _CacheError, RuntimeError) as exc:
         return None, _line(exc)
     log.info("%s: compiled code from %s", fun.name(), library)
     return ext, None
@@ -488,7 +488,7 @@ def _build(fun: ca.Function, cc: list[str], library: Path) -> str | None:
                 _record(folder, library.name, digest)
                 os.replace(target, library)
                 _fsync_dir(folder)
-    except (OSError, CacheError, subprocess.SubprocessError) as exc:
+    except (OSError, _CacheError, subprocess.SubprocessError) as exc:
         return f"compiling {fun.name()} into {folder} failed: {_line(exc)}"
     log.info("compiled %s in %.1f s into %s", fun.name(), time.perf_counter() - start, library)
     return None
