@@ -244,8 +244,11 @@ def test_a_cache_others_can_write_is_refused(cache, monkeypatch, caplog, owner, 
     if owner is not None:
         os.chown(cache, owner, -1)
     os.chmod(cache, mode)
-    loads = []
-    monkeypatch.setattr(ca, "external", lambda *a: loads.append(a))
+
+    def no_load(name, path):
+        raise AssertionError(f"{path} loaded from a cache that is not private")
+
+    monkeypatch.setattr(ca, "external", no_load)
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
         tiny = _tiny()
         assert tiny.get() is None and tiny.get(background=True) is None
@@ -255,7 +258,7 @@ def test_a_cache_others_can_write_is_refused(cache, monkeypatch, caplog, owner, 
         if owner
         else "; it must be the user's own, e.g. mode 700); tiny is interpreted"
     )
-    assert list(cache.iterdir()) == [] and loads == []  # nothing written, nothing loaded
+    assert list(cache.iterdir()) == []  # nothing written
 
 
 @needs_cc
