@@ -166,7 +166,8 @@ def run_feedback(
     return {
         "default_settings_failure": failure,
         "settings": repr(settings),
-        "compiled": "ode_compiled" in model.__dict__ and model.ode_compiled.loaded is not None,
+        "compiled": "ode_for_cvodes_compiled" in model.__dict__
+        and model.ode_for_cvodes_compiled.loaded is not None,
         "build_s": build,
         "simulation_s": t2 - t1,
         "total_s": build + (t2 - t1),

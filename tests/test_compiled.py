@@ -33,7 +33,7 @@ def _model(wagons: int = 1, fidelity: str = "vehicle", yaw: bool = False) -> Tra
     )
     if not model.geometry._bernstein_works:
         pytest.skip("this CasADi evaluates the Bernstein tables wrongly: no custom Jacobian to compile")
-    assert model.ode_integrator is not model.ode_brake  # the profiles are tables here
+    assert model.ode_for_cvodes is not model.ode_with_brake  # the profiles are tables here
     return model
 
 
@@ -47,10 +47,10 @@ def cache(tmp_path, monkeypatch):
 @pytest.mark.parametrize(("fidelity", "yaw"), [("vehicle", False), ("multibody", True)])
 def test_compiled_model_and_jacobian_equal_the_interpreted(cache, fidelity, yaw):
     model = _model(wagons=3, fidelity=fidelity, yaw=yaw)
-    fast = model.ode_compiled.get()
+    fast = model.ode_for_cvodes_compiled.get()
     assert fast is not None and fast.class_name() == "External"
-    assert len(list(cache.glob("ode_integrator_*.so"))) == 1
-    slow = model.ode_integrator
+    assert len(list(cache.glob("ode_for_cvodes_*.so"))) == 1
+    slow = model.ode_for_cvodes
     jac_fast, jac_slow = fast.jacobian(), slow.jacobian()
     rng = np.random.default_rng(7)
     for front in (300.0, 1500.0, 2600.0, 3700.0):
@@ -84,30 +84,30 @@ def test_feedback_is_the_same_with_compiled_code(cache):
 def test_library_is_reused_and_a_damaged_one_replaced(cache, monkeypatch, caplog):
     model = _model()
     check = [model.initial_state(), np.array(500.0), np.array(0.0), model.p0]
-    assert comp.Compiled(model.ode_integrator, check).get() is not None
-    (library,) = cache.glob("ode_integrator_*.so")
+    assert comp.Compiled(model.ode_for_cvodes, check).get() is not None
+    (library,) = cache.glob("ode_for_cvodes_*.so")
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again although the library is cached")
 
     monkeypatch.setattr(subprocess, "run", no_compiler)
-    assert comp.Compiled(model.ode_integrator, check).get() is not None  # from the cache
+    assert comp.Compiled(model.ode_for_cvodes, check).get() is not None  # from the cache
     library.write_bytes(b"not a shared library")
     monkeypatch.undo()
     monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
-        fast = comp.Compiled(model.ode_integrator, check).get()  # detected, deleted, built again
+        fast = comp.Compiled(model.ode_for_cvodes, check).get()  # detected, deleted, built again
     assert "deleting it" in caplog.text
     assert fast is not None and library.stat().st_size > 1000
-    np.testing.assert_array_equal(np.array(fast(*check)), np.array(model.ode_integrator(*check)))
+    np.testing.assert_array_equal(np.array(fast(*check)), np.array(model.ode_for_cvodes(*check)))
 
 
 def test_failing_compiler_falls_back_cleanly(cache, monkeypatch, caplog):
     model = _model()
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
     with caplog.at_level(logging.WARNING, logger="rail_ocp.model.compiled"):
-        assert model.ode_compiled.get() is None
-    assert "compiling ode_integrator with" in caplog.text and "failed" in caplog.text
+        assert model.ode_for_cvodes_compiled.get() is None
+    assert "compiling ode_for_cvodes with" in caplog.text and "failed" in caplog.text
     assert list(cache.iterdir()) == []  # neither a library nor the build directory is left
     fb = FeedbackSettings(gain_V_per_mps=1000.0)
     sol = simulate_feedback(model, fb)  # compile=None: the interpreted model
@@ -127,17 +127,20 @@ def test_background_compile_serves_the_next_run(cache, monkeypatch):
     fb = FeedbackSettings(gain_V_per_mps=1000.0)
     first_model = _model()
     first = simulate_feedback(first_model, fb)
-    assert first_model.ode_compiled.loaded is None  # interpreted this time
-    assert list(cache.glob(".ode_integrator_*.lock")) and list(cache.glob(".ode_integrator_*.casadi"))
+    assert first_model.ode_for_cvodes_compiled.loaded is None  # interpreted this time
+    assert list(cache.glob(".ode_for_cvodes_*.lock")) and list(cache.glob(".ode_for_cvodes_*.casadi"))
     deadline = time.monotonic() + 120.0
-    while not list(cache.glob("ode_integrator_*.so")) and time.monotonic() < deadline:
+    while not list(cache.glob("ode_for_cvodes_*.so")) and time.monotonic() < deadline:
         time.sleep(0.2)
-    while list(cache.glob(".ode_integrator_*")) and time.monotonic() < deadline:
+    while list(cache.glob(".ode_for_cvodes_*")) and time.monotonic() < deadline:
         time.sleep(0.2)  # the build's lock and serialized function are removed after it
     assert [p.name for p in cache.iterdir() if p.name.startswith(".")] == []
     model = _model()
     second = simulate_feedback(model, fb)
-    assert model.ode_compiled.loaded is not None and model.ode_compiled.loaded.class_name() == "External"
+    assert (
+        model.ode_for_cvodes_compiled.loaded is not None
+        and model.ode_for_cvodes_compiled.loaded.class_name() == "External"
+    )
     np.testing.assert_allclose(second.states, first.states, rtol=0, atol=1e-6)
 
 
@@ -172,7 +175,7 @@ def test_cli_compile_without_a_compiler_is_one_error_and_touches_nothing(tmp_pat
     assert result.exit_code == 1, result.output
     # the log's warning says why, then the one error line
     warning, error = result.stderr.strip().splitlines()
-    assert warning == "compiling ode_brake with false failed (exit status 1)"
+    assert warning == "compiling ode_with_brake with false failed (exit status 1)"
     assert error.startswith("error: compile=True, but the model could not be compiled")
     assert "Traceback" not in result.output
     assert [p.name for p in out.iterdir()] == ["feedback.csv"]

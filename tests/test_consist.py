@@ -60,7 +60,7 @@ def _route(tmp_path, length_m: float, speed_mps: float, gradient: float = 0.0):
 def _model(train, route, yaw: bool):
     """The model; its ODE must have one row per state, also for a one-body train."""
     model = TrainModel(train, route, ModelOptions(yaw=yaw))
-    assert model.ode.size_out(0)[0] == model.nx
+    assert model.ode_without_brake.size_out(0)[0] == model.nx
     return model
 
 

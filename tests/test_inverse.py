@@ -436,7 +436,7 @@ def test_linearisation_matches_finite_differences(model, train, section):
     s_mid = {"flat1": 2.5, "incline": 7.5}[section]
     x, volt = lin.steady(s_mid, GAIN_V_PER_MPS, DESIRED_SPEED_MPS, gradient)
     p = m.p0
-    ode = lambda xx, uu: np.array(m.ode(xx, uu, p)).ravel()  # noqa: E731
+    ode = lambda xx, uu: np.array(m.ode_without_brake(xx, uu, p)).ravel()  # noqa: E731
 
     # The linearisation point is the closed-form steady state of the loop, Eq. (17).
     want = feedback_steady(train, GAIN_V_PER_MPS, DESIRED_SPEED_MPS, gradient)

@@ -749,9 +749,9 @@ def test_adams_and_bdf_agree_on_a_full_scale_line():
 
 @pytest.mark.parametrize(("fidelity", "yaw"), [("vehicle", False), ("multibody", True)])
 def test_integrator_jacobian_is_the_models(fidelity: str, yaw: bool) -> None:
-    """CVODES on a real line gets ``TrainModel.ode_integrator``, whose Jacobian is built
+    """CVODES on a real line gets ``TrainModel.ode_for_cvodes``, whose Jacobian is built
     from the one-call-per-body Taylor profiles: through an MX graph (as the integrator
-    sees it) it must equal AD of ``ode_brake``."""
+    sees it) it must equal AD of ``ode_with_brake``."""
     import casadi as ca
 
     route = load_route("ttobench:CH_StGallen_Wil")
@@ -759,30 +759,30 @@ def test_integrator_jacobian_is_the_models(fidelity: str, yaw: bool) -> None:
         load_consist("class232_freight", fidelity=fidelity, wagons=3), route, ModelOptions(yaw=yaw)
     )
     if not model.geometry._bernstein_works:
-        assert model.ode_integrator is model.ode_brake  # the fallback: CasADi's own Jacobian
+        assert model.ode_for_cvodes is model.ode_with_brake  # the fallback: CasADi's own Jacobian
         return
-    assert model.ode_integrator is not model.ode_brake
+    assert model.ode_for_cvodes is not model.ode_with_brake
     # CVODES differentiates by the state only; a Jacobian in the parameters would be paid at
     # every Jacobian evaluation (197 s instead of 38 s with 40 wagons at multibody fidelity)
-    assert model.ode_integrator.is_diff_in() == [True, True, True, False]
+    assert model.ode_for_cvodes.is_diff_in() == [True, True, True, False]
     x_mx = ca.MX.sym("x", model.nx)
     volt = 0.3 * ca.sum1(x_mx[model.slices()["v"]])  # the voltage a feedback law makes of the state
-    jac_int = ca.Function("j", [x_mx], [ca.jacobian(model.ode_integrator(x_mx, volt, 2e4, model.p0), x_mx)])
+    jac_int = ca.Function("j", [x_mx], [ca.jacobian(model.ode_for_cvodes(x_mx, volt, 2e4, model.p0), x_mx)])
     x = model.x
     volt_sx = 0.3 * ca.sum1(x[model.slices()["v"]])
-    jac_ad = ca.Function("a", [x], [ca.jacobian(model.ode_brake(x, volt_sx, 2e4, model.p0), x)])
+    jac_ad = ca.Function("a", [x], [ca.jacobian(model.ode_with_brake(x, volt_sx, 2e4, model.p0), x)])
     rng = np.random.default_rng(3)
     for front in (1500.0, 12000.0, 15950.0, 27000.0):  # on curves, gradients and transitions
         x0 = np.array(model.initial_state(front)).ravel() + 1e-3 * rng.standard_normal(model.nx)
         x0[model.slices()["v"]] += 15.0
         expected, got = np.array(jac_ad(x0)), np.array(jac_int(x0))
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12 * np.max(np.abs(expected)))
-        values = np.array(model.ode_integrator(x0, 900.0, 2e4, model.p0))
-        np.testing.assert_array_equal(values, np.array(model.ode_brake(x0, 900.0, 2e4, model.p0)))
+        values = np.array(model.ode_for_cvodes(x0, 900.0, 2e4, model.p0))
+        np.testing.assert_array_equal(values, np.array(model.ode_with_brake(x0, 900.0, 2e4, model.p0)))
 
 
 def test_integrator_ode_is_the_models_without_tables() -> None:
     from rail_ocp.scenario import load_train
 
     model = TrainModel(load_train("br232_gondola"), load_route("test"))
-    assert model.ode_integrator is model.ode_brake
+    assert model.ode_for_cvodes is model.ode_with_brake

@@ -285,12 +285,12 @@ def test_energy_runs_to_the_finish_time(forward_sol, tmp_path):
 # ----------------------------------------------------------------- parameter sweep
 def test_mass_sweep_without_rebuild(train, model):
     name = "loco.carbody mass [kg]"
-    ode_before, p0_before = model.ode, model.p0.copy()
+    ode_before, p0_before = model.ode_without_brake, model.p0.copy()
     p = model.parameter_vector(**{name: 3.0})
     assert p[model.parameter_names.index(name)] == 3.0
     assert np.count_nonzero(p != model.p0) == 1
     sol = simulate_forward(model, FORWARD_VOLTAGE_V, p=p)
-    assert model.ode is ode_before, "the model was rebuilt"
+    assert model.ode_without_brake is ode_before, "the model was rebuilt"
     np.testing.assert_array_equal(model.p0, p0_before)
     bodies = tuple(
         dataclasses.replace(b, mass_kg=3.0) if b.name == "loco.carbody" else b for b in train.bodies

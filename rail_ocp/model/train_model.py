@@ -39,7 +39,7 @@ import numpy as np
 
 from rail_ocp.model.compiled import Compiled
 from rail_ocp.model.geometry import RouteGeometry
-from rail_ocp.scenario import Route, Train
+from rail_ocp.scenario import Motor, Route, Train
 
 __all__ = ["ModelOptions", "TrainModel"]
 
@@ -147,23 +147,23 @@ class TrainModel:
         return names
 
     @cached_property
-    def ode_integrator(self) -> ca.Function:
-        """:attr:`ode_brake` for CVODES, with its Jacobian given.
+    def ode_for_cvodes(self) -> ca.Function:
+        """:attr:`ode_with_brake` for CVODES, with its Jacobian given.
 
-        CasADi's AD of :attr:`ode_brake` differentiates each body's table call once per
+        CasADi's AD of :attr:`ode_with_brake` differentiates each body's table call once per
         colour of the Jacobian; here the Jacobian is built from
         :meth:`RouteGeometry.profiles_taylor` instead (one table call per body) and handed
         over as the function's ``custom_jacobian``, which an MX graph around the call uses
         (``jac_penalty`` 0). Values and state, voltage and brake derivatives are those of
-        :attr:`ode_brake`; the parameters are not differentiable. On a route without
-        tables it is :attr:`ode_brake` itself.
+        :attr:`ode_with_brake`; the parameters are not differentiable. On a route without
+        tables it is :attr:`ode_with_brake` itself.
         """
         x, u, brake, p = self.x, self.u, self.brake, self.p
-        rhs = self.ode_brake(x, u, brake, p)
+        rhs = self.ode_with_brake(x, u, brake, p)
         profile, symbols, values = self.geometry.profiles_taylor(self.body_positions_expr(x))
         if symbols.numel() == 0:
-            return self.ode_brake
-        rhs_taylor = self.ode_core(x, u, brake, p, profile)
+            return self.ode_with_brake
+        rhs_taylor = self.ode_given_profile(x, u, brake, p, profile)
         ins = [x, u, brake, p]
         jac = ca.substitute([ca.jacobian(rhs_taylor, v) for v in ins[:3]], [symbols], [values])
         # The parameters are not differentiated (is_diff_in): CVODES needs d/dx only, and a
@@ -173,15 +173,15 @@ class TrainModel:
         out = ca.SX.sym("out_xdot", rhs.sparsity())
         names = ["x", "voltage_V", "brake_N", "p"]
         jac_fn = ca.Function(
-            "jac_ode_integrator", [*ins, out], jac, [*names, "out_xdot"], [f"jac_xdot_{n}" for n in names]
+            "jac_ode_for_cvodes", [*ins, out], jac, [*names, "out_xdot"], [f"jac_xdot_{n}" for n in names]
         )
         opts = {"custom_jacobian": jac_fn, "jac_penalty": 0, "is_diff_in": [True, True, True, False]}
-        return ca.Function("ode_integrator", ins, [rhs], names, ["xdot"], opts)
+        return ca.Function("ode_for_cvodes", ins, [rhs], names, ["xdot"], opts)
 
     @cached_property
-    def ode_compiled(self) -> Compiled:
-        """:attr:`ode_integrator` and its Jacobian as compiled C code
-        (:class:`rail_ocp.model.compiled.Compiled`: ``ode_compiled.get()`` is the function, or
+    def ode_for_cvodes_compiled(self) -> Compiled:
+        """:attr:`ode_for_cvodes` and its Jacobian as compiled C code
+        (:class:`rail_ocp.model.compiled.Compiled`: ``ode_for_cvodes_compiled.get()`` is the function, or
         ``None`` where it cannot be compiled; built once per model and kept in a cache on
         disk). The same values and Jacobian to rounding."""
         # a check point away from rest, so that every term of the model is exercised
@@ -193,7 +193,7 @@ class TrainModel:
                 x[self.slices()[name]] += 0.01
         u = 0.5 * (self.train.voltage_min_V + self.train.voltage_max_V)
         brake = 0.1 * self.train.brake_max_force_N
-        return Compiled(self.ode_integrator, [x, np.array(u), np.array(brake), self.p0])
+        return Compiled(self.ode_for_cvodes, [x, np.array(u), np.array(brake), self.p0])
 
     @property
     def nx(self) -> int:
@@ -229,6 +229,8 @@ class TrainModel:
 
     # ------------------------------------------------------------------ equations
     def _build(self) -> None:
+        """Assemble the surge, current and yaw rows of the ODE from the force terms and
+        build the CasADi functions of the right-hand side and the outputs."""
         t, p = self.train, self.par
         nb = self.nb
         x = ca.SX.sym("x", self.nx)
@@ -239,138 +241,54 @@ class TrainModel:
         cur = x[sl["i"]]
         e = self._deflections(x)
         s_body = self.body_positions_expr(x)
-        index = {b.name: j for j, b in enumerate(t.bodies)}
         mass = ca.vertcat(*[p(f"{b.name} mass [kg]") for b in t.bodies])
-        g = p("gravity [m/s2]")
-        vs = p("sign speed [m/s]")
-
-        force = [ca.SX(0) for _ in range(nb)]
-
-        # Links, Eqs. (2)-(3): the tension of each spring-damper. With s0 the rigid-train
-        # spacing, s_L - (s_T + s0) = e_L - e_T. Eq. (2)'s force acts on the leading body
-        # with a minus sign (a stretched link pulls it back), Eq. (3)'s on the trailing one.
-        link_force = []
-        for link in t.links:
-            a, b = index[link.leading], index[link.trailing]
-            tension = p(f"{link.name} k [N/m]") * (e[a] - e[b]) + p(f"{link.name} c [N s/m]") * (v[a] - v[b])
-            force[a] -= tension  # Eq. (2)
-            force[b] += tension  # Eq. (3): F_s,t = -F_s,l
-            link_force.append(tension)
-
-        # Traction, Eqs. (4)-(7).
-        traction_total = ca.SX(0)
-        didt = []
-        for m_i, motor in enumerate(t.motors):
-            pre = motor.name
-            radius = 0.5 * p(f"{pre} wheel diameter [m]")
-            wheels = [index[w] for w in motor.wheelsets]
-            omega_w = sum(v[w] for w in wheels) / len(wheels) / radius  # Eq. (5)
-            omega_m = omega_w * p(f"{pre} gear ratio [-]")  # Eq. (4)
-            didt.append(
-                (u - p(f"{pre} R [ohm]") * cur[m_i] - p(f"{pre} Ke [V s/rad]") * omega_m) / p(f"{pre} L [H]")
-            )  # Eq. (6)
-            x_w = 2.0 * p(f"{pre} Kt [N m/A]") * cur[m_i] / radius  # Eq. (7), per wheelset
-            for w in wheels:
-                force[w] += motor.count * x_w
-                traction_total += motor.count * x_w
-
-        # Davis resistance, Eqs. (8)-(9): each vehicle's resistance is shared among its
-        # bodies by mass, each body's share evaluated at its own speed. The constant term
-        # is multiplied by tanh(v / vs) so that it opposes motion and vanishes at rest.
-        resistance_total = ca.SX(0)
-        for veh in t.vehicles:
-            members = [index[n] for n in veh.bodies]
-            m_v = sum(mass[j] for j in members)
-            a_, b_, c_ = (p(f"{veh.name} Davis {k}") for k in ("a [N]", "b [N s/m]", "c [N s2/m2]"))
-            for j in members:
-                share = mass[j] / m_v
-                r_j = share * (a_ * ca.tanh(v[j] / vs) + b_ * v[j] + c_ * v[j] * ca.fabs(v[j]))
-                force[j] -= r_j
-                resistance_total += r_j
-
-        # Gravity on each body at its own chainage (gradient = tan of the slope angle) and
-        # curving resistance r = C |kappa| on each body on a curve.
-        # The track profile at each body enters as a symbol of its own (``ode_core``) and is
-        # substituted by the route's lookup below: derivatives of the lookup can then be
-        # taken once per body (``RouteGeometry.profiles_taylor``), not once per AD direction.
+        # The track profile at each body (gradients, then curvatures) enters as a symbol of
+        # its own (``ode_given_profile``) and is substituted by the route's lookup below:
+        # derivatives of the lookup can then be taken once per body
+        # (``RouteGeometry.profiles_taylor``), not once per AD direction.
         profile = ca.SX.sym("profile", 2 * nb)
         grad, kappa = profile[:nb], profile[nb:]
-        eps = self.options.curvature_abs_eps_per_m
-        kappa_abs = ca.sqrt(kappa**2 + eps**2) - eps
-        c_curv = p("curving coefficient [m]")
-        gravity_total = ca.SX(0)
-        curving_total = ca.SX(0)
-        for j in range(nb):
-            f_grav = mass[j] * g * grad[j] / ca.sqrt(1.0 + grad[j] ** 2)
-            f_curv = mass[j] * g * c_curv * kappa_abs[j] * ca.tanh(v[j] / vs)
-            force[j] -= f_grav + f_curv
-            gravity_total += f_grav
-            curving_total += f_curv
 
-        # Friction brakes: the demanded force shared by mass (braked weight), opposing motion.
-        m_total = sum(mass[j] for j in range(nb))
+        force = [ca.SX(0) for _ in range(nb)]
+        link_force = self._link_tensions(e, v)
+        for link, tension in zip(t.links, link_force, strict=True):
+            a, b = self._index[link.leading], self._index[link.trailing]
+            force[a] -= tension  # Eq. (2)
+            force[b] += tension  # Eq. (3): F_s,t = -F_s,l
+        didt = [self._current_rate(motor, u, cur[m_i], v) for m_i, motor in enumerate(t.motors)]
+        traction_total = ca.SX(0)
+        for m_i, motor in enumerate(t.motors):
+            x_w = self._wheelset_traction(motor, cur[m_i])
+            for w in self._wheelsets(motor):
+                force[w] += motor.count * x_w
+                traction_total += motor.count * x_w
+        resistance_total = ca.SX(0)
+        for j, r_j in self._davis_resistances(v, mass):
+            force[j] -= r_j
+            resistance_total += r_j
+        gravity = self._gravity_forces(mass, grad)
+        curving = self._curving_resistances(mass, kappa, v)
         for j in range(nb):
-            force[j] -= brake * mass[j] / m_total * ca.tanh(v[j] / vs)
+            force[j] -= gravity[j] + curving[j]
+        gravity_total = _running_sum(gravity)
+        curving_total = _running_sum(curving)
+        for j, f_brake in enumerate(self._friction_brake_forces(brake, mass, v)):
+            force[j] -= f_brake
 
         accel = ca.vertcat(*force) / mass  # surge row of Eq. (1) in track coordinates
         e_dot = v - v[self.ref]
         xdot = [v[self.ref], *[e_dot[j] for j in range(nb) if j != self.ref], accel, *didt]
-
         yaw_moment = []
         if self.options.yaw:
-            psi, r = x[sl["psi"]], x[sl["r"]]
-            s_sym = ca.SX.sym("s")
-            dkappa_ds = ca.Function(
-                "dkappa", [s_sym], [ca.jacobian(self.geometry.curvature_expr(s_sym), s_sym)]
-            )
-            r_dot = []
-            for j, b in enumerate(t.bodies):
-                inertia = p(f"{b.name} yaw inertia [kg m2]")
-                if b.guided:
-                    # Eq. (10): N_w = J_w s_dot chi_dot, with chi_dot = kappa'(s) s_dot, completed
-                    # by J_w kappa s_ddot so that the yaw rate equals kappa(s) s_dot exactly and
-                    # the yaw angle follows the track heading even when the speed changes.
-                    n_j = inertia * (dkappa_ds(s_body[j]) * v[j] ** 2 + kappa[j] * accel[j])
-                else:
-                    # Eqs. (11)-(15): driven by the bodies below it (wheelsets below bogies,
-                    # bogies below carbodies), N = (-k_psi sum dpsi - c_psi sum dpsi_dot) J.
-                    n_j = ca.SX(0)
-                    for link in t.links:
-                        ends = (index[link.leading], index[link.trailing])
-                        if j not in ends:
-                            continue
-                        other = ends[1] if ends[0] == j else ends[0]
-                        if _RANK[t.bodies[other].kind] >= _RANK[b.kind]:
-                            continue
-                        d_psi = psi[j] - psi[other]  # Eqs. (11), (13)
-                        d_r = r[j] - r[other]  # Eqs. (12), (14)
-                        n_j -= (
-                            p(f"{link.name} k_psi [N m/rad]") * d_psi
-                            + p(f"{link.name} c_psi [N m s/rad]") * d_r
-                        )
-                    n_j = n_j * inertia  # Eq. (15)
-                r_dot.append(n_j / inertia)  # yaw row of Eq. (1): J psi_ddot = N
-                yaw_moment.append(n_j)
-            xdot += [r, ca.vertcat(*r_dot)]
+            yaw_moment = self._yaw_moments(x[sl["psi"]], x[sl["r"]], s_body, v, accel, kappa)
+            r_dot = [
+                n_j / p(f"{b.name} yaw inertia [kg m2]") for b, n_j in zip(t.bodies, yaw_moment, strict=True)
+            ]
+            xdot += [x[sl["r"]], ca.vertcat(*r_dot)]  # yaw rows of Eq. (1): J psi_ddot = N
 
         self.x, self.u, self.brake = x, u, brake
-        rhs_core = ca.vertcat(*xdot)
-        self.ode_core = ca.Function(
-            "ode_core",
-            [x, u, brake, self.p, profile],
-            [rhs_core],
-            ["x", "voltage_V", "brake_N", "p", "profile"],
-            ["xdot"],
-        )
         profile_at_bodies = ca.vertcat(*self.geometry.profiles_expr(s_body))
-        rhs = ca.substitute(rhs_core, profile, profile_at_bodies)
-        self.ode_brake = ca.Function(
-            "ode_brake", [x, u, brake, self.p], [rhs], ["x", "voltage_V", "brake_N", "p"], ["xdot"]
-        )
-        self.ode = ca.Function(
-            "ode", [x, u, self.p], [ca.substitute(rhs, brake, 0)], ["x", "voltage_V", "p"], ["xdot"]
-        )
-        self.motor_counts = np.array([m.count for m in t.motors], dtype=float)
+        self._build_rhs_functions(ca.vertcat(*xdot), profile, profile_at_bodies)
         outputs = {
             "tractive_force_N": traction_total,
             "resistance_N": resistance_total,
@@ -383,10 +301,159 @@ class TrainModel:
         }
         if yaw_moment:
             outputs["yaw_moments_Nm"] = ca.vertcat(*yaw_moment)
+        self._build_output_function(outputs, profile, profile_at_bodies)
+
+    @cached_property
+    def _index(self) -> dict[str, int]:
+        """Index of every body by name."""
+        return {b.name: j for j, b in enumerate(self.train.bodies)}
+
+    def _link_tensions(self, e: ca.SX, v: ca.SX) -> list[ca.SX]:
+        """Tension of every link, Eqs. (2)-(3).
+
+        With s0 the rigid-train spacing, s_L - (s_T + s0) = e_L - e_T. Eq. (2)'s force acts
+        on the leading body with a minus sign (a stretched link pulls it back), Eq. (3)'s on
+        the trailing one.
+        """
+        p = self.par
+        tensions = []
+        for link in self.train.links:
+            a, b = self._index[link.leading], self._index[link.trailing]
+            tensions.append(
+                p(f"{link.name} k [N/m]") * (e[a] - e[b]) + p(f"{link.name} c [N s/m]") * (v[a] - v[b])
+            )
+        return tensions
+
+    def _wheelsets(self, motor: Motor) -> list[int]:
+        """Indices of the wheelsets a motor drives."""
+        return [self._index[w] for w in motor.wheelsets]
+
+    def _wheel_radius(self, motor: Motor) -> ca.SX:
+        return 0.5 * self.par(f"{motor.name} wheel diameter [m]")
+
+    def _current_rate(self, motor: Motor, voltage: ca.SX, current: ca.SX, v: ca.SX) -> ca.SX:
+        """Motor electrics: the armature current's rate di/dt, Eqs. (4)-(6)."""
+        p, pre = self.par, motor.name
+        wheels = self._wheelsets(motor)
+        omega_w = sum(v[w] for w in wheels) / len(wheels) / self._wheel_radius(motor)  # Eq. (5)
+        omega_m = omega_w * p(f"{pre} gear ratio [-]")  # Eq. (4)
+        return (voltage - p(f"{pre} R [ohm]") * current - p(f"{pre} Ke [V s/rad]") * omega_m) / p(
+            f"{pre} L [H]"
+        )  # Eq. (6)
+
+    def _wheelset_traction(self, motor: Motor, current: ca.SX) -> ca.SX:
+        """Traction of one motor on each of its wheelsets, Eq. (7) (no gear ratio)."""
+        return 2.0 * self.par(f"{motor.name} Kt [N m/A]") * current / self._wheel_radius(motor)  # Eq. (7)
+
+    def _davis_resistances(self, v: ca.SX, mass: ca.SX) -> list[tuple[int, ca.SX]]:
+        """Davis resistance of every body, Eqs. (8)-(9), as (body index, force) pairs.
+
+        Each vehicle's resistance is shared among its bodies by mass, each body's share
+        evaluated at its own speed. The constant term is multiplied by tanh(v / vs) so that it
+        opposes motion and vanishes at rest.
+        """
+        p = self.par
+        vs = p("sign speed [m/s]")
+        out = []
+        for veh in self.train.vehicles:
+            members = [self._index[n] for n in veh.bodies]
+            m_v = sum(mass[j] for j in members)
+            a_, b_, c_ = (p(f"{veh.name} Davis {k}") for k in ("a [N]", "b [N s/m]", "c [N s2/m2]"))
+            for j in members:
+                share = mass[j] / m_v
+                out.append((j, share * (a_ * ca.tanh(v[j] / vs) + b_ * v[j] + c_ * v[j] * ca.fabs(v[j]))))
+        return out
+
+    def _gravity_forces(self, mass: ca.SX, grad: ca.SX) -> list[ca.SX]:
+        """Gravity along the track on each body at its own chainage, m g sin(theta) with the
+        gradient tan(theta) (``docs/model.md``, "Gravity")."""
+        g = self.par("gravity [m/s2]")
+        return [mass[j] * g * grad[j] / ca.sqrt(1.0 + grad[j] ** 2) for j in range(self.nb)]
+
+    def _curving_resistances(self, mass: ca.SX, kappa: ca.SX, v: ca.SX) -> list[ca.SX]:
+        """Curving resistance m g C |kappa| of each body on a curve, with ``|kappa|`` smoothed
+        (``docs/model.md``, "Curving resistance")."""
+        p = self.par
+        g, vs, c_curv = p("gravity [m/s2]"), p("sign speed [m/s]"), p("curving coefficient [m]")
+        eps = self.options.curvature_abs_eps_per_m
+        kappa_abs = ca.sqrt(kappa**2 + eps**2) - eps
+        return [mass[j] * g * c_curv * kappa_abs[j] * ca.tanh(v[j] / vs) for j in range(self.nb)]
+
+    def _friction_brake_forces(self, brake: ca.SX, mass: ca.SX, v: ca.SX) -> list[ca.SX]:
+        """The demanded friction-brake force shared by mass (braked weight), opposing motion."""
+        vs = self.par("sign speed [m/s]")
+        m_total = sum(mass[j] for j in range(self.nb))
+        return [brake * mass[j] / m_total * ca.tanh(v[j] / vs) for j in range(self.nb)]
+
+    def _yaw_moments(
+        self, psi: ca.SX, r: ca.SX, s_body: ca.SX, v: ca.SX, accel: ca.SX, kappa: ca.SX
+    ) -> list[ca.SX]:
+        """Yaw moment N_j of every body, Eqs. (10)-(15)."""
+        s_sym = ca.SX.sym("s")
+        dkappa_ds = ca.Function("dkappa", [s_sym], [ca.jacobian(self.geometry.curvature_expr(s_sym), s_sym)])
+        moments = []
+        for j, b in enumerate(self.train.bodies):
+            inertia = self.par(f"{b.name} yaw inertia [kg m2]")
+            if b.guided:
+                # Eq. (10): N_w = J_w s_dot chi_dot, with chi_dot = kappa'(s) s_dot, completed
+                # by J_w kappa s_ddot so that the yaw rate equals kappa(s) s_dot exactly and
+                # the yaw angle follows the track heading even when the speed changes.
+                moments.append(inertia * (dkappa_ds(s_body[j]) * v[j] ** 2 + kappa[j] * accel[j]))
+            else:
+                moments.append(self._suspension_yaw_moment(j, psi, r) * inertia)  # Eq. (15)
+        return moments
+
+    def _suspension_yaw_moment(self, j: int, psi: ca.SX, r: ca.SX) -> ca.SX:
+        """Eqs. (11)-(15) without the factor J: the moment on unguided body ``j`` from the
+        bodies below it (wheelsets below bogies, bogies below carbodies),
+        -k_psi sum dpsi - c_psi sum dpsi_dot."""
+        t, p = self.train, self.par
+        n_j = ca.SX(0)
+        for link in t.links:
+            ends = (self._index[link.leading], self._index[link.trailing])
+            if j not in ends:
+                continue
+            other = ends[1] if ends[0] == j else ends[0]
+            if _RANK[t.bodies[other].kind] >= _RANK[t.bodies[j].kind]:
+                continue
+            d_psi = psi[j] - psi[other]  # Eqs. (11), (13)
+            d_r = r[j] - r[other]  # Eqs. (12), (14)
+            n_j -= p(f"{link.name} k_psi [N m/rad]") * d_psi + p(f"{link.name} c_psi [N m s/rad]") * d_r
+        return n_j
+
+    def _build_rhs_functions(
+        self, rhs_given_profile: ca.SX, profile: ca.SX, profile_at_bodies: ca.SX
+    ) -> None:
+        """:attr:`ode_given_profile`, :attr:`ode_with_brake` and :attr:`ode_without_brake`."""
+        x, u, brake = self.x, self.u, self.brake
+        self.ode_given_profile = ca.Function(
+            "ode_given_profile",
+            [x, u, brake, self.p, profile],
+            [rhs_given_profile],
+            ["x", "voltage_V", "brake_N", "p", "profile"],
+            ["xdot"],
+        )
+        rhs = ca.substitute(rhs_given_profile, profile, profile_at_bodies)
+        self.ode_with_brake = ca.Function(
+            "ode_with_brake", [x, u, brake, self.p], [rhs], ["x", "voltage_V", "brake_N", "p"], ["xdot"]
+        )
+        self.ode_without_brake = ca.Function(
+            "ode_without_brake",
+            [x, u, self.p],
+            [ca.substitute(rhs, brake, 0)],
+            ["x", "voltage_V", "p"],
+            ["xdot"],
+        )
+        self.motor_counts = np.array([m.count for m in self.train.motors], dtype=float)
+
+    def _build_output_function(
+        self, outputs: dict[str, ca.SX], profile: ca.SX, profile_at_bodies: ca.SX
+    ) -> None:
+        """:attr:`outputs`, the forces, currents and positions along a trajectory."""
         self.output_names = list(outputs)
         self.outputs = ca.Function(
             "outputs",
-            [x, u, brake, self.p],
+            [self.x, self.u, self.brake, self.p],
             ca.substitute(list(outputs.values()), [profile], [profile_at_bodies]),
             ["x", "voltage_V", "brake_N", "p"],
             self.output_names,
@@ -415,3 +482,11 @@ class TrainModel:
             x, np.asarray(u).reshape(1, -1), brake.reshape(1, -1), np.repeat(p.reshape(-1, 1), n, axis=1)
         )
         return {name: np.array(val) for name, val in zip(self.output_names, res, strict=True)}
+
+
+def _running_sum(terms: list[ca.SX]) -> ca.SX:
+    """``0 + terms[0] + terms[1] + ...``, summed left to right."""
+    total = ca.SX(0)
+    for term in terms:
+        total += term
+    return total

@@ -443,7 +443,7 @@ def solve_inverse(
     output = output or IntegratorSettings()
     p = model.p0 if p is None else np.asarray(p, dtype=float)
     t_start = time.perf_counter()
-    long_model = (
+    model_no_yaw = (
         model
         if not model.options.yaw
         else TrainModel(model.train, model.route, replace(model.options, yaw=False))
@@ -457,7 +457,7 @@ def solve_inverse(
     if warm_start is None:
         # A warm start on a grid finer than the collocation points, so that interpolating
         # it into them does not itself violate the collocation equations.
-        fine = resolved(output, long_model)
+        fine = resolved(output, model_no_yaw)
         fine = replace(fine, dt_s=min(fine.dt_s, col.interval_s / (col.degree + 1)))
         gains = [FeedbackSettings().gain_V_per_mps]
         if full_scale(model):
@@ -465,7 +465,10 @@ def solve_inverse(
         for k, gain in enumerate(gains):
             try:
                 warm_start = simulate_feedback(
-                    long_model, FeedbackSettings(gain_V_per_mps=gain, reference=reference), p=p, settings=fine
+                    model_no_yaw,
+                    FeedbackSettings(gain_V_per_mps=gain, reference=reference),
+                    p=p,
+                    settings=fine,
                 )
                 break
             except SimulationError as exc:
@@ -475,7 +478,7 @@ def solve_inverse(
                 log.info("warm start at K = %g failed (%s); K = %g instead", gain, exc, gains[k + 1])
     t_warm = time.perf_counter()
 
-    nx, d, h = long_model.nx, col.degree, col.interval_s
+    nx, d, h = model_no_yaw.nx, col.degree, col.interval_s
     # With a reference by position, a window of fixed duration has a degenerate optimum: a
     # train that stands still meets the reference's creep speed at the start, and a heavy
     # train that cannot accelerate as the reference does is "closer" to it the slower it
@@ -484,11 +487,11 @@ def solve_inverse(
     # the train must reach its end, and the tracking error is integrated over the time
     # it takes. Where the reference can be followed, zero error is still the optimum.
     by_position = ref.profile is not None and ref.settings.tracking == "speed"
-    finish_body, finish_m = finish_point(long_model)
+    finish_body, finish_m = finish_point(model_no_yaw)
     finish_position = ca.Function(
-        "finish_position", [long_model.x], [long_model.body_positions_expr(long_model.x)[finish_body]]
+        "finish_position", [model_no_yaw.x], [model_no_yaw.body_positions_expr(model_no_yaw.x)[finish_body]]
     )
-    ws_states = warm_start.states[: long_model.nx]
+    ws_states = warm_start.states[: model_no_yaw.nx]
     ws_time = warm_start.time_s
     # the warm start's finish-body position, made monotone to invert it (it can roll back
     # by millimetres at the start)
@@ -503,11 +506,11 @@ def solve_inverse(
     n_int = window_n
     horizon = n_int * h
     tau, c_mat, b_vec = _collocation(d)
-    scale = _scales(long_model, warm_start)
+    scale = _scales(model_no_yaw, warm_start)
     v_lo, v_hi = model.train.voltage_min_V, model.train.voltage_max_V
     v_scale = v_hi - v_lo
     continuous = col.voltage_profile == "continuous"
-    ivel = long_model.slices()["v"].start + long_model.ref
+    ivel = model_no_yaw.slices()["v"].start + model_no_yaw.ref
     v_norm = ref.desired_speed_mps
     err_ws = np.trapezoid(((warm_start.speed_mps - warm_start.reference_speed_mps) / v_norm) ** 2, ws_time)
     # The warm start's tracking error over one window counts as 1.
@@ -523,28 +526,28 @@ def solve_inverse(
     wk = ca.SX.sym("wk", nloc)
     k_h = ca.SX.sym("k_h")  # start of the interval at time factor 1, from the window's start
     t_w = ca.SX.sym("t_w")  # start time of the window
-    ps = ca.SX.sym("p", long_model.p.numel())
+    ps = ca.SX.sym("p", model_no_yaw.p.numel())
     zk = ca.reshape(wk[:nzk], nx, d + 1)
     vk = wk[nzk : nzk + nvk]
     brake_k = train.brake_max_force_N * wk[nzk + nvk] if braked else ca.SX(0)
     hk = h * wk[-1]  # the interval's length
     cols = [zk[:, j] * scale for j in range(d + 1)]
-    counts = ca.DM(long_model.motor_counts)
-    s_begin = float(long_model.initial_state()[0])
-    isl = long_model.slices()["i"]
-    front = long_model.train.front_index
+    counts = ca.DM(model_no_yaw.motor_counts)
+    s_begin = float(model_no_yaw.initial_state()[0])
+    isl = model_no_yaw.slices()["i"]
+    front = model_no_yaw.train.front_index
     residuals, inequalities, track, penalty = [], [], 0, 0
     taylor_residuals, taylor_syms, taylor_values = [], [], []
     for j in range(1, d + 1):
         t_j = t_w + wk[-1] * k_h + tau[j] * hk
         volt = v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if continuous else vk[0])
         slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
-        f_j = long_model.ode_brake(cols[j], volt, brake_k, ps)
+        f_j = model_no_yaw.ode_with_brake(cols[j], volt, brake_k, ps)
         residuals.append((slope - hk * f_j) / scale)
         # the same residual for the derivatives, one table call per body (see profiles_taylor)
-        s_body_j = long_model.body_positions_expr(cols[j])
-        prof_j, syms_j, values_j = long_model.geometry.profiles_taylor(s_body_j)
-        f_j_taylor = long_model.ode_core(cols[j], volt, brake_k, ps, prof_j)
+        s_body_j = model_no_yaw.body_positions_expr(cols[j])
+        prof_j, syms_j, values_j = model_no_yaw.geometry.profiles_taylor(s_body_j)
+        f_j_taylor = model_no_yaw.ode_given_profile(cols[j], volt, brake_k, ps, prof_j)
         taylor_residuals.append((slope - hk * f_j_taylor) / scale)
         taylor_syms.append(syms_j)
         taylor_values.append(values_j)
@@ -602,7 +605,7 @@ def solve_inverse(
         local[-1, k] = i_tf if k < keep_n else i_tf2
     t_grid = h * np.arange(n_int)
     w = ca.MX.sym("w", nw)
-    pm = ca.MX.sym("p", long_model.p.numel())
+    pm = ca.MX.sym("p", model_no_yaw.p.numel())
     t_off = ca.MX.sym("t0")  # start time of the window
     target = ca.MX.sym("target")  # by position: where the finish body must be at the window's end
     target_keep = ca.MX.sym("target_keep")  # ... and at the end of its kept part
@@ -844,7 +847,7 @@ def solve_inverse(
                     f"t = {t0:.1f} s: it is at {float(finish_position(x_start)):.1f} m"
                 )
 
-    x_initial = long_model.initial_state()
+    x_initial = model_no_yaw.initial_state()
     split = _split_point(warm_start, horizon) if _split_allowed(col, by_position, n_total, keep_n) else None
     split_info: dict[str, Any] = {}
     if split is None:
@@ -852,7 +855,7 @@ def solve_inverse(
     else:
         m = max(1, round(split / keep_time))
         kept, split_info = _solve_split(
-            windows, x_initial, m, keep_time, warm_start, _join_difference(long_model, warm_start, scale, p)
+            windows, x_initial, m, keep_time, warm_start, _join_difference(model_no_yaw, warm_start, scale, p)
         )
     t_solve = time.perf_counter()
     # with two processes, every iteration of both (the windows solved twice included)
@@ -887,8 +890,8 @@ def solve_inverse(
     # the NLP trajectory on the interval ends, for comparison with the round trip
     v_ends = np.append(v_opt, v_opt[-1]) if not continuous else v_opt
     b_ends = np.append(b_opt, b_opt[-1]) if b_opt is not None else None
-    nlp_sol = Solution(long_model, "inverse", t_ends, z_opt, v_ends, p, None, None, {}, b_ends)
-    nlp_sol.reference_speed_mps = ref.speed_along(t_ends, nlp_sol.positions_m[long_model.train.front_index])
+    nlp_sol = Solution(model_no_yaw, "inverse", t_ends, z_opt, v_ends, p, None, None, {}, b_ends)
+    nlp_sol.reference_speed_mps = ref.speed_along(t_ends, nlp_sol.positions_m[model_no_yaw.train.front_index])
     roundtrip = simulate_voltage_history(
         model, t_ends, v_opt, "continuous" if continuous else "piecewise_constant", p=p, settings=output,
         brake_N=b_opt,

@@ -74,7 +74,7 @@ class IntegratorSettings:
         29,972, 27,514 right-hand sides instead of 34,269 and 2,305 Jacobians instead of
         2,733, speeds within 0.5 mm/s and coupler forces within 0.7 kN of BDF's.
     compile
-        Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_compiled`, built
+        Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_for_cvodes_compiled`, built
         once per model and cached on disk; the same values to rounding). ``True``: always,
         waiting for the compiler if the library is not in the cache, and an error if it
         cannot be compiled; ``False``: never. ``None``: where the model reads profile
@@ -267,18 +267,18 @@ def _run(
 
 
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
-    """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_integrator`
-    (which is :attr:`TrainModel.ode_brake` itself on a route without tables)."""
+    """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_for_cvodes`
+    (which is :attr:`TrainModel.ode_with_brake` itself on a route without tables)."""
     mode = os.environ.get("RAIL_OCP_COMPILE", "background")
     if mode not in ("background", "wait", "off"):
         raise SettingsError(f"RAIL_OCP_COMPILE must be 'background', 'wait' or 'off', got {mode!r}")
     if settings.compile is None:
-        if mode == "off" or model.ode_integrator is model.ode_brake:
-            return model.ode_integrator
-        return model.ode_compiled.get(background=mode == "background") or model.ode_integrator
+        if mode == "off" or model.ode_for_cvodes is model.ode_with_brake:
+            return model.ode_for_cvodes
+        return model.ode_for_cvodes_compiled.get(background=mode == "background") or model.ode_for_cvodes
     if not settings.compile:
-        return model.ode_integrator
-    fast = model.ode_compiled.get()
+        return model.ode_for_cvodes
+    fast = model.ode_for_cvodes_compiled.get()
     if fast is None:
         raise SimulationError(
             "compile=True, but the model could not be compiled (no C compiler, or it failed: "
@@ -288,11 +288,11 @@ def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Functio
 
 
 def _symbol_type(model: TrainModel, ode_fn: ca.Function) -> type:
-    """SX for :attr:`TrainModel.ode_brake` (inlined: CasADi's AD gives CVODES the
+    """SX for :attr:`TrainModel.ode_with_brake` (inlined: CasADi's AD gives CVODES the
     Jacobian), else MX: a graph around the call, so that CVODES's Jacobian is the one the
     function brings (custom or compiled; 40 wagons on CH_StGallen_Wil: 1.99-2.15 s
     instead of 2.30-2.37 s in one process, before compiling)."""
-    return ca.SX if ode_fn is model.ode_brake else ca.MX
+    return ca.SX if ode_fn is model.ode_with_brake else ca.MX
 
 
 def _in_pieces(

@@ -60,7 +60,7 @@ class _Linearisation:
         self.model = model
         self.p = model.p0 if p is None else p
         x, u = model.x, model.u
-        f = model.ode(x, u, model.p)
+        f = model.ode_without_brake(x, u, model.p)
         self.jac = ca.Function("loop_jacobian", [x, u, model.p], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
         # Steady state: everything but the chainage s is unknown; s pins the section.
         y = ca.SX.sym("y", model.nx - 1)
@@ -69,7 +69,7 @@ class _Linearisation:
         xs = ca.vertcat(s, y)
         ivel = model.slices()["v"].start + model.ref
         volt = ps[-2] * (ps[-1] - xs[ivel])
-        residual = model.ode(xs, volt, ps[:-2])[1:]
+        residual = model.ode_without_brake(xs, volt, ps[:-2])[1:]
         # Newton's residual test is absolute (1e-12), but the current rows are
         # di/dt = (V - R i - E) / L: at full scale (hundreds of volts, L of mH, gains up to
         # 1e7) rounding alone leaves more than that. Convergence is judged instead by the
