@@ -555,6 +555,28 @@ def reproduce(
         console.print("wrote " + ", ".join(str(p) for p in paths))
 
 
+@app.command("line-report")
+@_fail_cleanly
+def line_report(
+    route: RouteOpt = "ttobench:CH_StGallen_Wil",
+    train: TrainOpt = "class232_freight",
+    wagons: WagonsOpt = 40,
+    load: LoadOpt = "loaded",
+    fidelity: FidelityOpt = "vehicle",
+    gain: GainOpt = 1000.0,
+    out: OutOpt = Path("results/CH_StGallen_Wil"),
+    quiet: QuietOpt = False,
+) -> None:
+    """Feedback IS of a full-scale train on a real line, and its report (report.md, figures, CSV, JSON)."""
+    from rail_ocp.reports.line_report import write_line_report
+
+    _setup_logging(quiet)
+    _check_out(out)
+    paths = write_line_report(route, train, wagons, load, fidelity, out, gain_V_per_mps=gain)
+    if not quiet:
+        console.print("wrote " + ", ".join(str(p) for p in paths))
+
+
 @app.command("route")
 @_fail_cleanly
 def route_command(

@@ -326,3 +326,27 @@ def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
     result = runner.invoke(app, [command, "--parallel", "-q", "--out", str(tmp_path)])
     assert isinstance(result.exception, Stop)
     assert [(col.window_s, col.parallel) for col in seen] == [("auto", True)]
+
+
+def test_line_report_command_passes_its_options(tmp_path, monkeypatch):
+    seen = {}
+
+    def capture(*args, **kwargs):
+        seen["args"], seen["kwargs"] = args, kwargs
+        return [tmp_path / "report.md"]
+
+    monkeypatch.setattr("rail_ocp.reports.line_report.write_line_report", capture)
+    out = tmp_path / "line"
+    args = ["line-report", "--route", "test", "--wagons", "3", "--gain", "250", "--out", str(out), "-q"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert seen["args"] == ("test", "class232_freight", 3, "loaded", "vehicle", out)
+    assert seen["kwargs"] == {"gain_V_per_mps": 250.0}
+
+
+def test_line_report_command_refuses_a_file_as_out(tmp_path):
+    out = tmp_path / "report.md"
+    out.write_text("")
+    result = runner.invoke(app, ["line-report", "--out", str(out), "-q"])
+    assert result.exit_code == 1
+    assert str(out) in _flat(result.stderr)

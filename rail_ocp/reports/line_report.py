@@ -1,29 +1,29 @@
-"""A full-scale train on a real line: feedback inverse simulation and a generated report (issue #4).
+"""A full-scale train on a real line: feedback inverse simulation and a generated report.
 
 Pipeline position: consist + TTOBench route -> model -> **feedback IS** -> report.
 
 :func:`write_line_report` drives a train over a real line with the feedback IS of Eq. (17)
 following the ``"auto"`` reference (90 % of the speed limit, with acceleration and braking
-curves, :mod:`rail_ocp.speed_profile`), and writes, after everything has been computed and
-each file atomically:
+curves, :mod:`rail_ocp.reference.speed_limits`), and writes, after everything has been
+computed and each file atomically:
 
-* ``report.md``: the scenario, a summary table (journey time, energy, energy per tonne-km,
-  coupler forces, shares of time at the traction limits, braking energy, the speed against
-  the limit), where and why the train cannot follow the reference, an energy balance, the
-  choice of gain, the figures;
+* ``report.md`` (the template ``templates/line_report.md``, filled in from
+  :func:`line_metrics`): the scenario, a summary table (journey time, energy, energy per
+  tonne-km, coupler forces, shares of time at the traction limits, braking energy, the speed
+  against the limit), where and why the train cannot follow the reference, an energy
+  balance, the choice of gain, the figures;
 * figures against chainage (km of the front of the train), each with the altitude
   profile above it for context: ``speed.png``, ``voltage.png``, ``tractive_force.png``,
   ``brake_force.png``, ``coupler_forces.png``, ``energy.png`` and ``overview.png`` (all
   panels stacked);
-* ``feedback.csv`` (:func:`rail_ocp.export.solution_frame`, every output time) and
+* ``feedback.csv`` (:func:`rail_ocp.reports.export.solution_frame`, every output time) and
   ``summary.json`` (every number of the report).
 
-Run it with ``python -m rail_ocp.reports.line_report [--out DIR]``.
+Run it with ``railocp line-report [--out DIR] [--gain K]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import math
 import time
@@ -42,6 +42,7 @@ from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
 from rail_ocp.reference.speed_limits import window_min_limit
 from rail_ocp.reports.export import solution_frame, summary
+from rail_ocp.reports.templates import render_template
 from rail_ocp.scenario import Route, Train, load_route
 from rail_ocp.scenario.consist import load_consist
 from rail_ocp.simulate.integrate import (
@@ -61,6 +62,7 @@ DEFAULT_GAIN_V_PER_MPS = 1000.0
 GAIN_STUDY = (100.0, 300.0, 1000.0, 3000.0)
 """Gains compared in the report (each run takes a few seconds on a real line)."""
 
+KMH = 3.6  # km/h per m/s
 _LIMIT_TOL_V = 1e-3  # the controller clips exactly; this only absorbs rounding
 _STABILITY_SPEED_MPS = 20.0  # level-track operating point of the linear check (below the power limit)
 
@@ -305,60 +307,116 @@ def _steep_climbs(route: Route, limit_gradient: float | None) -> list[tuple[floa
     return sorted(((a, b, rise / (b - a)) for a, b, rise in out), key=lambda r: r[0] - r[1])
 
 
-def line_metrics(run: LineRun) -> dict[str, Any]:
-    """Every number the report states, from one run (SI units unless the key says so)."""
-    sol, model, ref = run.solution, run.model, run.reference
-    train, route = model.train, model.route
-    out = sol.outputs
+@dataclass(frozen=True)
+class _Journey:
+    """A run's samples up to the finish (bodies by row where there are several)."""
+
+    t: np.ndarray  # time [s]
+    pos: np.ndarray  # every body's chainage [m]
+    speeds: np.ndarray  # every body's speed [m/s]
+    v: np.ndarray  # the controlled speed [m/s]
+    front: np.ndarray  # the front body's chainage [m]
+    volt: np.ndarray  # voltage [V]
+    brake: np.ndarray  # friction-brake force demanded [N]
+    traction: np.ndarray  # tractive force [N]
+    power: np.ndarray  # electrical power [W]
+    currents: np.ndarray  # every motor's current [A]
+    v_ref: np.ndarray  # reference speed [m/s]
+    masses: np.ndarray  # every body's mass [kg]
+    keep: np.ndarray  # which output samples are up to the finish
+
+    @property
+    def mass(self) -> float:
+        """The train's mass [kg]."""
+        return float(self.masses.sum())
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return self.t.size
+
+
+def _journey(run: LineRun) -> _Journey:
+    sol, train = run.solution, run.model.train
     keep = sol.time_s <= sol.journey_time_s + 1e-9
     t = sol.time_s[keep]
-    front_i = train.front_index
-    pos = sol.positions_m[:, keep]
     speeds = sol.speeds_mps[:, keep]
-    v = sol.speed_mps[keep]
-    v_front = speeds[front_i]
-    front = pos[front_i]
-    volt = sol.voltage_V[keep]
-    brake = sol.brake_N[keep] if sol.brake_N is not None else np.zeros_like(t)
-    traction = sol.tractive_force_N[keep]
-    power = out["power_W"].ravel()[keep]
-    currents = sol.currents_A[:, keep]
-    v_ref = sol.reference_speed_mps[keep]
-    masses = np.array([b.mass_kg for b in train.bodies])
-    mass = float(masses.sum())
+    pos = sol.positions_m[:, keep]
+    return _Journey(
+        t=t,
+        pos=pos,
+        speeds=speeds,
+        v=sol.speed_mps[keep],
+        front=pos[train.front_index],
+        volt=sol.voltage_V[keep],
+        brake=sol.brake_N[keep] if sol.brake_N is not None else np.zeros_like(t),
+        traction=sol.tractive_force_N[keep],
+        power=sol.outputs["power_W"].ravel()[keep],
+        currents=sol.currents_A[:, keep],
+        v_ref=sol.reference_speed_mps[keep],
+        masses=np.array([b.mass_kg for b in train.bodies]),
+        keep=keep,
+    )
 
-    # Speed against the limit: the front's speed at the front's chainage (the rule of the
-    # brief), every body at its own chainage, and the effective limit over the train.
-    limit_front = window_min_limit(route, front, front)
-    limit_bodies = window_min_limit(route, pos, pos)
-    eff = ref.profile.effective_limit_at(front) if ref.profile is not None else limit_front
-    over_front = v_front - limit_front
-    k_over = int(np.argmax(over_front))
-    over_bodies = float((speeds - limit_bodies).max())
-    over_eff = float((v_front - eff).max())
 
-    # Which limit holds the voltage.
-    lo, comps = _limit_components(model, v)
-    at_upper = volt >= comps["upper"] - _LIMIT_TOL_V
+@dataclass(frozen=True)
+class _LimitState:
+    """Where the voltage sits at one of its limits, sample by sample."""
+
+    at_upper: np.ndarray  # at the upper limit, whichever binds
+    at: dict[str, np.ndarray]  # at the upper limit, by the limit that binds (voltage, current, power)
+    at_lower: np.ndarray  # at the lower limit: the voltage at the back-EMF, zero current
+    braking: np.ndarray  # the friction brakes on
+
+
+def _limit_state(model: TrainModel, j: _Journey) -> _LimitState:
+    lo, comps = _limit_components(model, j.v)
+    at_upper = j.volt >= comps["upper"] - _LIMIT_TOL_V
     names = [k for k in comps if k != "upper"]
     which = np.argmin(np.vstack([comps[k] for k in names]), axis=0)
     at = {k: at_upper & (which == i) for i, k in enumerate(names)}
-    at_lower = volt <= lo + _LIMIT_TOL_V
-    braking = brake > 1.0
-    n = t.size
+    return _LimitState(at_upper, at, j.volt <= lo + _LIMIT_TOL_V, j.brake > 1.0)
 
-    # Energy: electrical (DC link) energy drawn, braking, and a mechanical balance check.
-    e_drawn = sol.energy_J
+
+def _speed_over_limit(route: Route, ref: Reference, j: _Journey, front_i: int) -> dict[str, float]:
+    """Speed against the limit: the front's speed at the front's chainage, every body at its
+    own chainage, and the effective limit over the train."""
+    v_front = j.speeds[front_i]
+    limit_front = window_min_limit(route, j.front, j.front)
+    limit_bodies = window_min_limit(route, j.pos, j.pos)
+    eff = _effective_limit(route, ref, j)
+    over_front = v_front - limit_front
+    k_over = int(np.argmax(over_front))
+    return {
+        "speed_over_limit_front_max_mps": float(over_front[k_over]),
+        "speed_over_limit_front_at_km": float(j.front[k_over] / 1e3),
+        "speed_over_limit_any_body_max_mps": float((j.speeds - limit_bodies).max()),
+        "speed_over_effective_limit_max_mps": float((v_front - eff).max()),
+    }
+
+
+def _effective_limit(route: Route, ref: Reference, j: _Journey) -> np.ndarray:
+    """The limit over the train's length at the front's chainage (the front's own limit
+    without a speed profile)."""
+    if ref.profile is not None:
+        return ref.profile.effective_limit_at(j.front)
+    return window_min_limit(route, j.front, j.front)
+
+
+def _energy_metrics(model: TrainModel, j: _Journey, energy_drawn_J: float) -> dict[str, Any]:
+    """Electrical (DC link) energy drawn, braking, and a mechanical balance of the rim work."""
+    train, t, speeds, masses, mass = model.train, j.t, j.speeds, j.masses, j.mass
+    e_drawn = energy_drawn_J
     vs = train.sign_speed_mps
-    brake_power = brake * np.sum(masses[:, None] / mass * np.tanh(speeds / vs) * speeds, axis=0)
+    brake_power = j.brake * np.sum(masses[:, None] / mass * np.tanh(speeds / vs) * speeds, axis=0)
     e_brake = float(np.trapezoid(brake_power, t))
-    powers = _mechanical_powers(model, pos, speeds, currents)
+    powers = _mechanical_powers(model, j.pos, speeds, j.currents)
     rim_work = float(np.trapezoid(powers["rim"], t))
     copper = float(
         np.trapezoid(
             np.sum(
                 (model.motor_counts * np.array([m.resistance_ohm for m in train.motors]))[:, None]
-                * currents**2,
+                * j.currents**2,
                 axis=0,
             ),
             t,
@@ -370,99 +428,9 @@ def line_metrics(run: LineRun) -> dict[str, Any]:
     dampers = float(np.trapezoid(powers["dampers"], t))
     springs = float(powers["spring_energy_end"])
     kinetic = float(0.5 * np.sum(masses * (speeds[:, -1] ** 2 - speeds[:, 0] ** 2)))
-    distance = float(front[-1] - front[0])
+    distance = float(j.front[-1] - j.front[0])
     kwh = 1.0 / 3.6e6
-
-    # Couplers.
-    cidx = [k for k, link in enumerate(train.links) if link.kind == "coupler"]
-    cf = out["link_forces_N"][cidx][:, keep] if cidx else np.zeros((0, n))
-    coupler = {}
-    if cidx:
-        kmax, kmin = np.unravel_index(np.argmax(cf), cf.shape), np.unravel_index(np.argmin(cf), cf.shape)
-        coupler = {
-            "max_tension_N": float(cf.max()),
-            "max_tension_coupler": train.links[cidx[kmax[0]]].name,
-            "max_tension_at_km": float(front[kmax[1]] / 1e3),
-            "max_compression_N": float(cf.min()),
-            "max_compression_coupler": train.links[cidx[kmin[0]]].name,
-            "max_compression_at_km": float(front[kmin[1]] / 1e3),
-            "first_coupler": train.links[cidx[0]].name,
-            "first_coupler_max_N": float(cf[0].max()),
-            "first_coupler_min_N": float(cf[0].min()),
-        }
-
-    # Following the reference: the shortfall v_ref - v, where the traction is at a limit
-    # and where it is not, by the mean gradient under the train (gravity / weight).
-    shortfall = v_ref - v
-    grad = out["gravity_force_N"].ravel()[keep] / (mass * train.gravity_mps2)
-    cruising = (v_ref > 5.0) & (front > front[0] + train.length_m)  # past the start curve
-    classes = {}
-    for label, mask in (
-        ("climb (> +2 permil)", grad > 2e-3),
-        ("level (within 2 permil)", np.abs(grad) <= 2e-3),
-        ("descent (< -2 permil)", grad < -2e-3),
-    ):
-        m = mask & cruising
-        lim = m & at_upper
-        classes[label] = {
-            "time_share": float(m.sum() / n),
-            "at_traction_limit_share": float(lim.sum() / max(m.sum(), 1)),
-            "braking_share": float((m & braking).sum() / max(m.sum(), 1)),
-            "mean_shortfall_mps": float(shortfall[m].mean()) if m.any() else None,
-            "max_shortfall_mps": float(shortfall[m].max()) if m.any() else None,
-        }
-    free = cruising & ~at_upper & ~braking & ~at_lower
-    s_grid = (
-        np.linspace(ref.profile.start_m, ref.profile.finish_m, 200_001) if ref.profile is not None else None
-    )
-    ref_time = None
-    if s_grid is not None:
-        v_grid = np.maximum(ref.speed_along(np.zeros_like(s_grid), s_grid), 1e-3)
-        ref_time = float(np.trapezoid(1.0 / v_grid, s_grid))
-    gradients = [g for _, g in route.gradients]
-    te_max = _max_tractive_effort(train)
-    davis_a = sum(veh.davis_a_N for veh in train.vehicles)
-    g_lim = None if te_max is None else (te_max - davis_a) / (mass * train.gravity_mps2)
-    climbs = []
-    for a, b, g in _steep_climbs(route, g_lim)[:3]:
-        climbs.append(
-            {
-                "from_km": a / 1e3,
-                "to_km": b / 1e3,
-                "mean_gradient": g,
-                "speed_front_enters_mps": float(np.interp(a, front, v)),
-                "speed_front_leaves_mps": float(np.interp(min(b, front[-1]), front, v)),
-            }
-        )
-    fraction = ref.settings.limit_fraction
-    slow = cruising & (v_ref >= 0.99 * fraction * eff)  # the reference at its target, not on a curve
-    k_slow = int(np.flatnonzero(slow)[np.argmin(v[slow])]) if slow.any() else None
-
     return {
-        "route": route.name,
-        "train": train.name,
-        "route_length_m": route.length_m,
-        "train_mass_kg": mass,
-        "train_length_m": train.length_m,
-        "bodies": len(train.bodies),
-        "states": model.nx,
-        "gain_V_per_mps": sol.info.get("gain_V_per_mps"),
-        "build_time_s": run.build_time_s,
-        "simulation_time_s": run.simulation_time_s,
-        "output_samples": int(sol.time_s.size),
-        "journey_time_s": sol.journey_time_s,
-        "reference_journey_time_s": ref_time,
-        "distance_m": distance,
-        "mean_speed_mps": distance / sol.journey_time_s,
-        "max_speed_mps": float(v.max()),
-        "max_speed_at_km": float(front[int(np.argmax(v))] / 1e3),
-        "max_reference_speed_mps": float(v_ref.max()),
-        "max_speed_limit_mps": float(max(v for _, v in route.speed_limits_mps)),
-        "speed_over_limit_front_max_mps": float(over_front[k_over]),
-        "speed_over_limit_front_at_km": float(front[k_over] / 1e3),
-        "speed_over_limit_any_body_max_mps": over_bodies,
-        "speed_over_effective_limit_max_mps": over_eff,
-        "speed_over_reference_max_mps": float((v - v_ref).max()),
         "energy_drawn_J": e_drawn,
         "energy_drawn_kWh": e_drawn * kwh,
         "energy_per_tonne_km_Wh": e_drawn * kwh * 1e3 / (mass / 1e3 * distance / 1e3),
@@ -485,47 +453,177 @@ def line_metrics(run: LineRun) -> dict[str, Any]:
             )
             * kwh,
         },
-        "time_share": {
-            "power_limit": float(at.get("power", np.zeros(n, bool)).sum() / n),
-            "current_limit": float(at.get("current", np.zeros(n, bool)).sum() / n),
-            "voltage_limit": float(at.get("voltage", np.zeros(n, bool)).sum() / n),
-            "any_traction_limit": float(at_upper.sum() / n),
-            "zero_current (voltage at back-EMF)": float(at_lower.sum() / n),
-            "braking": float(braking.sum() / n),
-        },
-        "max_power_W": float(power.max()),
-        "max_tractive_force_N": float(traction.max()),
-        "max_brake_force_N": float(brake.max()),
-        "brake_max_force_N": train.brake_max_force_N,
-        "min_current_A": float(currents.min()),
-        "min_voltage_V": float(volt.min()),
-        "max_voltage_V": float(volt.max()),
-        "coupler": coupler,
-        "shortfall_by_gradient": classes,
-        "shortfall_unlimited_median_mps": float(np.median(shortfall[free])) if free.any() else None,
-        "shortfall_unlimited_share": float(free.sum() / n),
-        "shortfall_at_limit_mean_mps": float(shortfall[cruising & at_upper].mean())
-        if (cruising & at_upper).any()
-        else None,
-        "gradient_min": float(min(gradients)),
-        "gradient_max": float(max(gradients)),
-        "altitude_start_m": float(model.geometry.altitude_at(np.array([0.0]))[0]),
-        "altitude_end_m": float(model.geometry.altitude_at(np.array([route.length_m]))[0]),
+    }
+
+
+def _coupler_metrics(train: Train, link_forces_N: np.ndarray, j: _Journey) -> dict[str, Any]:
+    """The largest tension and compression over the couplers, and the first coupler's range."""
+    cidx = [k for k, link in enumerate(train.links) if link.kind == "coupler"]
+    if not cidx:
+        return {}
+    cf = link_forces_N[cidx][:, j.keep]
+    kmax, kmin = np.unravel_index(np.argmax(cf), cf.shape), np.unravel_index(np.argmin(cf), cf.shape)
+    return {
+        "max_tension_N": float(cf.max()),
+        "max_tension_coupler": train.links[cidx[kmax[0]]].name,
+        "max_tension_at_km": float(j.front[kmax[1]] / 1e3),
+        "max_compression_N": float(cf.min()),
+        "max_compression_coupler": train.links[cidx[kmin[0]]].name,
+        "max_compression_at_km": float(j.front[kmin[1]] / 1e3),
+        "first_coupler": train.links[cidx[0]].name,
+        "first_coupler_max_N": float(cf[0].max()),
+        "first_coupler_min_N": float(cf[0].min()),
+    }
+
+
+def _shortfall_by_gradient(
+    grad: np.ndarray, shortfall: np.ndarray, cruising: np.ndarray, lim: _LimitState
+) -> dict[str, dict[str, Any]]:
+    """Following the reference: the shortfall v_ref - v by the mean gradient under the train,
+    with the shares of time at a traction limit and braking."""
+    n = shortfall.size
+    classes = {}
+    for label, mask in (
+        ("climb (> +2 permil)", grad > 2e-3),
+        ("level (within 2 permil)", np.abs(grad) <= 2e-3),
+        ("descent (< -2 permil)", grad < -2e-3),
+    ):
+        m = mask & cruising
+        at_limit = m & lim.at_upper
+        classes[label] = {
+            "time_share": float(m.sum() / n),
+            "at_traction_limit_share": float(at_limit.sum() / max(m.sum(), 1)),
+            "braking_share": float((m & lim.braking).sum() / max(m.sum(), 1)),
+            "mean_shortfall_mps": float(shortfall[m].mean()) if m.any() else None,
+            "max_shortfall_mps": float(shortfall[m].max()) if m.any() else None,
+        }
+    return classes
+
+
+def _reference_journey_time(ref: Reference) -> float | None:
+    """Journey time of a train that followed the reference exactly (``None`` without a profile)."""
+    if ref.profile is None:
+        return None
+    s_grid = np.linspace(ref.profile.start_m, ref.profile.finish_m, 200_001)
+    v_grid = np.maximum(ref.speed_along(np.zeros_like(s_grid), s_grid), 1e-3)
+    return float(np.trapezoid(1.0 / v_grid, s_grid))
+
+
+def _climb_metrics(route: Route, train: Train, j: _Journey) -> dict[str, Any]:
+    """The starting tractive effort against the steepest climb, and the stretches too steep
+    to hold a steady speed on, with the front's speed entering and leaving them."""
+    gradients = [g for _, g in route.gradients]
+    te_max = _max_tractive_effort(train)
+    davis_a = sum(veh.davis_a_N for veh in train.vehicles)
+    g_lim = None if te_max is None else (te_max - davis_a) / (j.mass * train.gravity_mps2)
+    climbs = [
+        {
+            "from_km": a / 1e3,
+            "to_km": b / 1e3,
+            "mean_gradient": g,
+            "speed_front_enters_mps": float(np.interp(a, j.front, j.v)),
+            "speed_front_leaves_mps": float(np.interp(min(b, j.front[-1]), j.front, j.v)),
+        }
+        for a, b, g in _steep_climbs(route, g_lim)[:3]
+    ]
+    return {
         "max_tractive_effort_N": te_max,
-        "steepest_climb_force_needed_N": davis_a + mass * train.gravity_mps2 * max(gradients),
+        "steepest_climb_force_needed_N": davis_a + j.mass * train.gravity_mps2 * max(gradients),
         "limiting_gradient": g_lim,
         "steep_climbs": climbs,
-        "min_cruising_reference_mps": float(v_ref[slow].min()) if slow.any() else None,
-        "min_cruising_speed_mps": None if k_slow is None else float(v[k_slow]),
-        "min_cruising_speed_at_km": None if k_slow is None else float(front[k_slow] / 1e3),
-        "brake_ripple": _brake_ripple(t, brake, v, front, slow),
-        "modes": _chain_modes(train),
-        "balancing_speed_mps": {
-            "level": _balancing_speed(model, 0.0),
-            "10 permil": _balancing_speed(model, 0.010),
-            f"{max(gradients) * 1e3:.1f} permil (steepest climb)": _balancing_speed(model, max(gradients)),
-        },
     }
+
+
+def _time_shares(lim: _LimitState, n: int) -> dict[str, float]:
+    """Shares of the journey's samples at each traction limit, at zero current and braking."""
+    none = np.zeros(n, bool)
+    return {
+        "power_limit": float(lim.at.get("power", none).sum() / n),
+        "current_limit": float(lim.at.get("current", none).sum() / n),
+        "voltage_limit": float(lim.at.get("voltage", none).sum() / n),
+        "any_traction_limit": float(lim.at_upper.sum() / n),
+        "zero_current (voltage at back-EMF)": float(lim.at_lower.sum() / n),
+        "braking": float(lim.braking.sum() / n),
+    }
+
+
+def line_metrics(run: LineRun) -> dict[str, Any]:
+    """Every number the report states, from one run (SI units unless the key says so)."""
+    sol, model, ref = run.solution, run.model, run.reference
+    train, route = model.train, model.route
+    j = _journey(run)
+    v, front, v_ref, n = j.v, j.front, j.v_ref, j.n
+    lim = _limit_state(model, j)
+    distance = float(front[-1] - front[0])
+    shortfall = v_ref - v
+    grad = sol.outputs["gravity_force_N"].ravel()[j.keep] / (j.mass * train.gravity_mps2)
+    cruising = (v_ref > 5.0) & (front > front[0] + train.length_m)  # past the start curve
+    free = cruising & ~lim.at_upper & ~lim.braking & ~lim.at_lower
+    at_limit = cruising & lim.at_upper
+    # the reference at its target, not on a curve
+    slow = cruising & (v_ref >= 0.99 * ref.settings.limit_fraction * _effective_limit(route, ref, j))
+    k_slow = int(np.flatnonzero(slow)[np.argmin(v[slow])]) if slow.any() else None
+    gradients = [g for _, g in route.gradients]
+    return (
+        {
+            "route": route.name,
+            "train": train.name,
+            "route_length_m": route.length_m,
+            "train_mass_kg": j.mass,
+            "train_length_m": train.length_m,
+            "bodies": len(train.bodies),
+            "states": model.nx,
+            "gain_V_per_mps": sol.info.get("gain_V_per_mps"),
+            "build_time_s": run.build_time_s,
+            "simulation_time_s": run.simulation_time_s,
+            "output_samples": int(sol.time_s.size),
+            "journey_time_s": sol.journey_time_s,
+            "reference_journey_time_s": _reference_journey_time(ref),
+            "distance_m": distance,
+            "mean_speed_mps": distance / sol.journey_time_s,
+            "max_speed_mps": float(v.max()),
+            "max_speed_at_km": float(front[int(np.argmax(v))] / 1e3),
+            "max_reference_speed_mps": float(v_ref.max()),
+            "max_speed_limit_mps": float(max(v for _, v in route.speed_limits_mps)),
+        }
+        | _speed_over_limit(route, ref, j, train.front_index)
+        | {"speed_over_reference_max_mps": float((v - v_ref).max())}
+        | _energy_metrics(model, j, sol.energy_J)
+        | {
+            "time_share": _time_shares(lim, n),
+            "max_power_W": float(j.power.max()),
+            "max_tractive_force_N": float(j.traction.max()),
+            "max_brake_force_N": float(j.brake.max()),
+            "brake_max_force_N": train.brake_max_force_N,
+            "min_current_A": float(j.currents.min()),
+            "min_voltage_V": float(j.volt.min()),
+            "max_voltage_V": float(j.volt.max()),
+            "coupler": _coupler_metrics(train, sol.outputs["link_forces_N"], j),
+            "shortfall_by_gradient": _shortfall_by_gradient(grad, shortfall, cruising, lim),
+            "shortfall_unlimited_median_mps": float(np.median(shortfall[free])) if free.any() else None,
+            "shortfall_unlimited_share": float(free.sum() / n),
+            "shortfall_at_limit_mean_mps": float(shortfall[at_limit].mean()) if at_limit.any() else None,
+            "gradient_min": float(min(gradients)),
+            "gradient_max": float(max(gradients)),
+            "altitude_start_m": float(model.geometry.altitude_at(np.array([0.0]))[0]),
+            "altitude_end_m": float(model.geometry.altitude_at(np.array([route.length_m]))[0]),
+        }
+        | _climb_metrics(route, train, j)
+        | {
+            "min_cruising_reference_mps": float(v_ref[slow].min()) if slow.any() else None,
+            "min_cruising_speed_mps": None if k_slow is None else float(v[k_slow]),
+            "min_cruising_speed_at_km": None if k_slow is None else float(front[k_slow] / 1e3),
+            "brake_ripple": _brake_ripple(j.t, j.brake, v, front, slow),
+            "modes": _chain_modes(train),
+            "balancing_speed_mps": {
+                "level": _balancing_speed(model, 0.0),
+                "10 permil": _balancing_speed(model, 0.010),
+                f"{max(gradients) * 1e3:.1f} permil (steepest climb)": _balancing_speed(
+                    model, max(gradients)
+                ),
+            },
+        }
+    )
 
 
 def _level_route(speed_limit_mps: float) -> Route:
@@ -797,52 +895,33 @@ def _gain_note(rows: list[dict[str, Any]], chosen: float) -> str:
     return "\n".join(lines)
 
 
-def _render(m: dict[str, Any], gains: list[dict[str, Any]], run: LineRun, args: dict[str, Any],
-            figures: list[Path], files: list[str]) -> str:  # fmt: skip
-    train, route = run.model.train, run.model.route
-    kmh = 3.6
-    ts = m["time_share"]
-    cp = m["coupler"]
-    loco = train.motors[0] if train.motors else None
-    emf_per_mps = (
-        loco.back_emf_V_per_rad_per_s * loco.gear_ratio / (0.5 * loco.wheel_diameter_m)
-        if loco
-        else float("nan")
+def _climb_paragraph(m: dict[str, Any]) -> str:
+    """Why the train cannot hold its speed on the steep climbs, with the longest one."""
+    te, need = m["max_tractive_effort_N"], m["steepest_climb_force_needed_N"]
+    if te is None or m["limiting_gradient"] is None:
+        return ""
+    text = (
+        f"On climbs the limit is not power but force: the locomotive's starting tractive effort (current "
+        f"limit) is {te / 1e3:.0f} kN, while gravity and the Davis constant term on the steepest climb "
+        f"({m['gradient_max'] * 1e3:.1f} ‰) need {need / 1e3:.0f} kN ({need / te:.1f} times as much). The "
+        f"train can hold a steady speed only below {m['limiting_gradient'] * 1e3:.1f} ‰; steeper stretches it "
+        "climbs on its momentum, losing speed all the way"
     )
-    k = m["gain_V_per_mps"]
-    per_volt = traction_coefficients(train)[0] if train.motors else float("nan")
-    bal = m["balancing_speed_mps"]
-    limits_kmh = sorted({round(v * kmh) for _, v in route.speed_limits_mps})
-    ref_top = m["max_reference_speed_mps"]
-    cls = m["shortfall_by_gradient"]
-    climb = cls["climb (> +2 permil)"]
-    level = cls["level (within 2 permil)"]
-    descent = cls["descent (< -2 permil)"]
-    te = m["max_tractive_effort_N"]
-    need = m["steepest_climb_force_needed_N"]
-    climb_txt = ""
-    if te is not None and m["limiting_gradient"] is not None:
-        climb_txt = (
-            f"On climbs the limit is not power but force: the locomotive's starting tractive effort (current "
-            f"limit) is {te / 1e3:.0f} kN, while gravity and the Davis constant term on the steepest climb "
-            f"({m['gradient_max'] * 1e3:.1f} ‰) need {need / 1e3:.0f} kN ({need / te:.1f} times as much). The "
-            f"train can hold a steady speed only below {m['limiting_gradient'] * 1e3:.1f} ‰; steeper stretches it "
-            "climbs on its momentum, losing speed all the way"
-        )
-        if m["steep_climbs"]:
-            c0 = m["steep_climbs"][0]
-            climb_txt += (
-                f": on the longest of them, km {c0['from_km']:.2f}–{c0['to_km']:.2f} at "
-                f"{c0['mean_gradient'] * 1e3:.1f} ‰ on average, the front enters at "
-                f"{c0['speed_front_enters_mps'] * kmh:.0f} km/h and leaves at "
-                f"{c0['speed_front_leaves_mps'] * kmh:.0f} km/h."
-            )
-        else:
-            climb_txt += "."
-    min_ref = m["min_cruising_reference_mps"]
-    modes = m["modes"]
-    rip = m["brake_ripple"]
-    coupler_txt = (
+    if not m["steep_climbs"]:
+        return text + "."
+    c0 = m["steep_climbs"][0]
+    return text + (
+        f": on the longest of them, km {c0['from_km']:.2f}–{c0['to_km']:.2f} at "
+        f"{c0['mean_gradient'] * 1e3:.1f} ‰ on average, the front enters at "
+        f"{c0['speed_front_enters_mps'] * KMH:.0f} km/h and leaves at "
+        f"{c0['speed_front_leaves_mps'] * KMH:.0f} km/h."
+    )
+
+
+def _coupler_paragraph(m: dict[str, Any], per_volt: float) -> str:
+    """The largest coupler forces, the chain's longitudinal modes and the brake ripple."""
+    cp, modes, rip = m["coupler"], m["modes"], m["brake_ripple"]
+    text = (
         f"The largest tension, {cp.get('max_tension_N', 0) / 1e3:.0f} kN, comes at the start (front at km "
         f"{_f(cp.get('max_tension_at_km'), '.2f')}), when the locomotive pulls at its current limit and the wave "
         f"of tension runs down the train; the first coupler then carries {cp.get('first_coupler_max_N', 0) / 1e3:.0f}"
@@ -853,239 +932,178 @@ def _render(m: dict[str, Any], gains: list[dict[str, Any]], run: LineRun, args: 
         "is said to be rated for (from memory, for orientation only; not modelled)."
     )
     if modes["free_free_rad_per_s"]:
-        coupler_txt += (
+        text += (
             f" The vehicles on their couplers have a lowest longitudinal mode of "
             f"{modes['free_free_rad_per_s']:.2f} rad/s (period {2 * math.pi / modes['free_free_rad_per_s']:.1f} s) "
             f"free–free, and {modes['held_rad_per_s']:.2f} rad/s (period {2 * math.pi / modes['held_rad_per_s']:.1f} "
             "s) with the locomotive held at its speed; the second is the lightly damped mode of the high-gain loop "
             "below."
         )
-    if rip is not None:
-        mode_match = ""
-        if modes["free_free_rad_per_s"]:
-            t_ff = 2 * math.pi / modes["free_free_rad_per_s"]
-            close = abs(rip["period_s"] - t_ff) < 0.15 * t_ff
-            mode_match = f", {'that of' if close else 'unlike'} the free–free mode ({t_ff:.1f} s)"
-        coupler_txt += (
-            f" While braking, the brake force ripples: on the longest braking stretch (front at km "
-            f"{rip['from_km']:.1f}–{rip['to_km']:.1f}, {rip['duration_s']:.0f} s, mean {rip['mean_N'] / 1e3:.0f} kN) "
-            f"its standard deviation about a 31-s moving mean is {rip['ripple_std_N'] / 1e3:.0f} kN with a period of "
-            f"{rip['period_s']:.1f} s{mode_match}. The brake is commanded from the locomotive's speed "
-            f"with the gain A·K = {per_volt * k / 1e6:.1f} MN per m/s, so a speed ripple of "
-            f"{100 * rip['speed_ripple_std_mps']:.1f} cm/s (the locomotive oscillating against the wagons, "
-            "excited by the track) is enough. It does not grow along the stretch, but it grows with K (gain table "
-            "below), and a real air brake could not follow it: read the brake force as its moving mean."
-        )
+    if rip is None:
+        return text
+    mode_match = ""
+    if modes["free_free_rad_per_s"]:
+        t_ff = 2 * math.pi / modes["free_free_rad_per_s"]
+        close = abs(rip["period_s"] - t_ff) < 0.15 * t_ff
+        mode_match = f", {'that of' if close else 'unlike'} the free–free mode ({t_ff:.1f} s)"
+    return text + (
+        f" While braking, the brake force ripples: on the longest braking stretch (front at km "
+        f"{rip['from_km']:.1f}–{rip['to_km']:.1f}, {rip['duration_s']:.0f} s, mean {rip['mean_N'] / 1e3:.0f} kN) "
+        f"its standard deviation about a 31-s moving mean is {rip['ripple_std_N'] / 1e3:.0f} kN with a period of "
+        f"{rip['period_s']:.1f} s{mode_match}. The brake is commanded from the locomotive's speed "
+        f"with the gain A·K = {per_volt * m['gain_V_per_mps'] / 1e6:.1f} MN per m/s, so a speed ripple of "
+        f"{100 * rip['speed_ripple_std_mps']:.1f} cm/s (the locomotive oscillating against the wagons, "
+        "excited by the track) is enough. It does not grow along the stretch, but it grows with K (gain table "
+        "below), and a real air brake could not follow it: read the brake force as its moving mean."
+    )
 
-    bal_txt = ", ".join(
+
+def _balancing_speeds(balancing: dict[str, float | None]) -> str:
+    """``"95 km/h on level, ..."``: the steady speed at full traction on each gradient."""
+    return ", ".join(
         (
             "no steady speed at all"
             if s == 0.0
-            else f"{_f(None if s is None else s * kmh, '.0f', 'above 160')} km/h"
+            else f"{_f(None if s is None else s * KMH, '.0f', 'above 160')} km/h"
         )
         + f" on {g}"
-        for g, s in bal.items()
+        for g, s in balancing.items()
     )
-    over = m["speed_over_limit_front_max_mps"]
-    verdict = "never exceeds" if over <= 0 else "**exceeds**"
-    lost = m["journey_time_s"] - (m["reference_journey_time_s"] or float("nan"))
-    eb = m["energy_balance_kWh"]
 
-    out = [
-        f"# Feedback inverse simulation on a real line: {route.name}",
-        "",
-        "Generated by `rail_ocp.reports.line_report.write_line_report` (`python -m rail_ocp.reports.line_report`); do not",
-        "edit by hand. Every number below was computed by the run that wrote this file.",
-        "",
-        "## Scenario",
-        "",
-        f"* **Route** `{args['route']}`: {route.length_m / 1e3:.2f} km, {len(route.stops_m)} stops (start and end), "
-        f"altitude {m['altitude_start_m']:.0f} m → {m['altitude_end_m']:.0f} m, gradients "
-        f"{m['gradient_min'] * 1e3:+.1f} to {m['gradient_max'] * 1e3:+.1f} ‰, speed limits "
-        f"{', '.join(str(v) for v in limits_kmh)} km/h ({len(route.speed_limits_mps)} changes), "
-        f"{len(route.curvatures)} curvature segments. The train starts at rest with its rear at 0 and finishes "
-        "when its front reaches the last stop.",
-        f"* **Train** `{args['train']}` with {args['wagons']} {args['load']} wagons at `{args['fidelity']}` fidelity: "
-        f"{m['train_mass_kg'] / 1e3:,.0f} t, {m['train_length_m']:.0f} m between the first and last body centres, "
-        f"{m['bodies']} bodies, {m['states']} states; one class 232 locomotive, generator power "
-        f"{_f(train.power_max_W / 1e3 if train.power_max_W else None, ',.0f')} kW, current limit "
-        f"{_f(train.current_max_A, ',.0f')} A per motor, {train.voltage_max_V:.0f} V; friction brakes "
-        f"{train.brake_max_force_N / 1e3:,.0f} kN (0.5 m/s² for the whole train).",
-        f'* **Reference** `"auto"`: {100 * run.reference.settings.limit_fraction:.0f} % of the speed limit over '
-        "the train's length (the front obeys a lower limit on reaching it, the rear a higher one only after "
-        "leaving the lower), with 0.3 m/s² acceleration and braking curves at 0.4 m/s², or at 80 % of "
-        "what the brakes give net of gravity on the mean gradient under the train where that is less "
-        "(`rail_ocp.speed_profile`, a cubic B-spline through its nodes); its top is "
-        f"{ref_top * kmh:.1f} km/h.",
-        f"* **Controller**: feedback IS, V = K (v_ref − v) (Eq. 17) with **K = {k:g} V/(m/s)**, clipped to the "
-        "controller's limits; below the back-EMF the demand goes to the friction brakes "
-        "(`rail_ocp.simulate.integrate.feedback_control`). CVODES, output every 1 s.",
-        f"* **Cost**: model build {m['build_time_s']:.2f} s, simulation {m['simulation_time_s']:.2f} s "
-        f"({m['output_samples']} output samples).",
-        "",
-        "## Summary",
-        "",
-        "| quantity | value |",
-        "|:---|---:|",
-        f"| journey time | {m['journey_time_s']:.0f} s ({m['journey_time_s'] / 60:.1f} min) |",
-        f"| journey time if the reference were followed exactly | {_f(m['reference_journey_time_s'], '.0f')} s |",
-        f"| mean speed (front: {m['distance_m'] / 1e3:.2f} km) | {m['mean_speed_mps'] * kmh:.1f} km/h |",
-        f"| energy drawn (DC link, ∫ V·i dt) | {m['energy_drawn_kWh']:.0f} kWh |",
-        f"| energy per tonne-km (gross, {m['train_mass_kg'] / 1e3:,.0f} t × {m['distance_m'] / 1e3:.2f} km) "
-        f"| {m['energy_per_tonne_km_Wh']:.2f} Wh/(t·km) |",
-        f"| energy dissipated by the friction brakes | {m['braking_energy_kWh']:.0f} kWh |",
-        f"| max coupler tension | {cp.get('max_tension_N', 0) / 1e3:.0f} kN ({cp.get('max_tension_coupler', '–')}, "
-        f"front at km {_f(cp.get('max_tension_at_km'), '.2f')}) |",
-        f"| max coupler compression | {cp.get('max_compression_N', 0) / 1e3:.0f} kN "
-        f"({cp.get('max_compression_coupler', '–')}, front at km {_f(cp.get('max_compression_at_km'), '.2f')}) |",
-        f"| first coupler ({cp.get('first_coupler', '–')}): max / min | {cp.get('first_coupler_max_N', 0) / 1e3:.0f}"
-        f" / {cp.get('first_coupler_min_N', 0) / 1e3:.0f} kN |",
-        f"| share of time at the power limit | {_pct(ts['power_limit'])} |",
-        f"| share of time at the current limit | {_pct(ts['current_limit'])} |",
-        f"| share of time at the 700 V limit | {_pct(ts['voltage_limit'])} |",
-        f"| share of time at zero current (voltage at the back-EMF: coasting or braking) "
-        f"| {_pct(ts['zero_current (voltage at back-EMF)'])} |",
-        f"| share of time braking | {_pct(ts['braking'])} |",
-        f"| max speed / max reference / highest limit | {m['max_speed_mps'] * kmh:.1f} / {ref_top * kmh:.1f} / "
-        f"{m['max_speed_limit_mps'] * kmh:.0f} km/h |",
-        f"| **max (v − limit at the front position)** | **{over:+.2f} m/s** ({over * kmh:+.1f} km/h, front at km "
-        f"{m['speed_over_limit_front_at_km']:.2f}) |",
-        f"| max (v − limit) of every body at its own position | {m['speed_over_limit_any_body_max_mps']:+.2f} m/s |",
-        f"| max (v − limit over the train's length) | {m['speed_over_effective_limit_max_mps']:+.2f} m/s |",
-        f"| max (v − reference) | {m['speed_over_reference_max_mps']:+.2f} m/s |",
-        f"| brake force range / limit | 0 – {m['max_brake_force_N'] / 1e3:.0f} kN / "
-        f"{m['brake_max_force_N'] / 1e3:.0f} kN |",
-        f"| lowest motor current | {m['min_current_A']:.2g} A (rectifier: ≥ 0) |",
-        "",
-        f"The train {verdict} the speed limit: its largest excess over the limit at the front's position is "
-        f"{over:+.2f} m/s, i.e. it stays at least {-over * kmh:.1f} km/h below the limit everywhere."
-        if over <= 0
-        else f"The train **exceeds** the speed limit by up to {over:.2f} m/s at km "
-        f"{m['speed_over_limit_front_at_km']:.2f}: a failure of the controller or the reference.",
-        "",
-        "## The train cannot follow the reference: it is power-limited",
-        "",
-        f"One 2.2 MW locomotive ({_f(train.power_max_W / 1e6 if train.power_max_W else None, '.2f')} MW at the "
-        f"DC link) hauls {m['train_mass_kg'] / 1e3:,.0f} t. Its balancing speeds (steady force balance, "
-        f"`rail_ocp.model.steady.inverse_steady`, against the traction limits) are {bal_txt}. The reference asks for "
-        f"up to {ref_top * kmh:.0f} km/h (90 % of {m['max_speed_limit_mps'] * kmh:.0f} km/h), and at least "
-        f"{min_ref * kmh:.0f} km/h wherever the train cruises, so the train is held at its **power limit for "
-        f"{_pct(ts['power_limit'])} of the journey** (current limit {_pct(ts['current_limit'])}, any traction limit "
-        f"{_pct(ts['any_traction_limit'])}) and runs on average {_f(m['shortfall_at_limit_mean_mps'], '.1f')} m/s "
-        f"({_f((m['shortfall_at_limit_mean_mps'] or 0) * kmh, '.0f')} km/h) below the reference while it is. "
-        f"Not only on the climbs: on level track, too, the balancing speed "
-        f"({_f(None if bal['level'] is None else bal['level'] * kmh, '.0f')} km/h) is below the reference. "
-        f"It reaches {m['max_speed_mps'] * kmh:.0f} km/h at most (at km {m['max_speed_at_km']:.1f}); its lowest "
-        f"speed while cruising is {_f((m['min_cruising_speed_mps'] or 0) * kmh, '.0f')} km/h (at km "
-        f"{_f(m['min_cruising_speed_at_km'], '.1f')}). The journey takes {m['journey_time_s']:.0f} s, {lost:.0f} s "
-        f"({100 * lost / m['journey_time_s']:.0f} %) longer than the reference would.",
-        "",
-        climb_txt,
-        "",
-        "By the mean gradient under the train (gravity force / train weight), after the start (front one train "
-        "length past its start position, reference above 5 m/s):",
-        "",
-        "| where | share of journey time | at a traction limit | braking | mean shortfall v_ref − v [m/s] | "
-        "max shortfall [m/s] |",
-        "|:---|---:|---:|---:|---:|---:|",
-    ]
-    for label, c in cls.items():
-        out.append(
-            f"| {label} | {_pct(c['time_share'])} | {_pct(c['at_traction_limit_share'])} | {_pct(c['braking_share'])} "
-            f"| {_f(c['mean_shortfall_mps'], '.2f')} | {_f(c['max_shortfall_mps'], '.2f')} |"
+
+def _limit_sentence(m: dict[str, Any]) -> str:
+    """Whether the train keeps to the speed limit at the front's position."""
+    over = m["speed_over_limit_front_max_mps"]
+    if over <= 0:
+        return (
+            "The train never exceeds the speed limit: its largest excess over the limit at the front's position is "
+            f"{over:+.2f} m/s, i.e. it stays at least {-over * KMH:.1f} km/h below the limit everywhere."
         )
-    out += [
-        "",
-        f"On the climbs the train is at a traction limit {_pct(climb['at_traction_limit_share'])} of the time and "
-        f"falls {_f(climb['mean_shortfall_mps'], '.1f')} m/s behind on average (at most "
-        f"{_f(climb['max_shortfall_mps'], '.1f')} m/s); on level track {_pct(level['at_traction_limit_share'])}, "
-        f"{_f(level['mean_shortfall_mps'], '.1f')} m/s. On the descents the train still needs power "
-        f"{_pct(descent['at_traction_limit_share'])} of the time (the gentle ones do not balance the resistance at "
-        f"speed) and brakes {_pct(descent['braking_share'])} of it; the shortfall there is "
-        f"{_f(descent['mean_shortfall_mps'], '.1f')} m/s, mostly the speed lost on the climb before. Where no limit binds "
-        f"({_pct(m['shortfall_unlimited_share'])} of the journey), the median shortfall is "
-        f"{_f(m['shortfall_unlimited_median_mps'], '.2f')} m/s: the proportional loop's offset V/K, see below.",
-        "",
-        "A feedback IS cannot do better than the traction allows; neither can the exact inverse (its voltage bounds "
-        "are the same), which would have to trade tracking error against the limits. A timetable for this train "
-        "would need either a second locomotive or a reference built from the train's own tractive-effort curve "
-        "(a minimum-time run), not from the speed limits alone.",
-        "",
-        "## Energy",
-        "",
-        "Electrical energy at the DC link (traction generator output), and where it goes: every mechanical term "
-        "is the integral of a force times the speed of the body it acts on, evaluated on the 1 s output grid "
-        "(trapezoidal rule), so the residual measures that quadrature and the integrator's error (with a 0.1 s "
-        "output interval it closes to better than 0.1 % of the rim work on a short test line, "
-        "tests/test_real_lines.py).",
-        "",
-        "| | kWh |",
-        "|:---|---:|",
-    ]
-    out += [f"| {name} | {value:.1f} |" for name, value in eb.items()]
-    out += [
-        "",
-        f"The line falls {m['altitude_start_m'] - m['altitude_end_m']:.0f} m from start to finish, so the potential "
-        f"energy the train gives up exceeds the traction energy it draws: the friction brakes dissipate "
-        f"{m['braking_energy_kWh']:.0f} kWh, more than the {m['energy_drawn_kWh']:.0f} kWh drawn. A diesel-electric "
-        "locomotive without a dynamic brake cannot recover any of it (the rectifier keeps the current ≥ 0).",
-        "",
-        "## Coupler forces and the brake ripple",
-        "",
-        coupler_txt,
-        "",
-        "## Choice of gain",
-        "",
-        f"With a rectified generator the controller can only drive current while the voltage exceeds the "
-        f"back-EMF, E = {emf_per_mps:.2f} V per m/s of speed, so a proportional loop holds the train "
-        f"v_ref − v ≈ (E + R i)/K below its reference wherever the traction is not at a limit. At 100 km/h that "
-        f"offset is about {emf_per_mps * 100 / kmh / 100:.1f} m/s at K = 100 ({100 * emf_per_mps / 100:.0f} % "
-        f"of the speed), {emf_per_mps * 100 / kmh / 1000:.2f} m/s at K = 1000 ({100 * emf_per_mps / 1000:.1f} %). "
-        "The paper's K = 500 on its G-scale train gives a 2.4 % offset (0.439 against 0.45 m/s, "
-        "`results/paper_reproduction.md`); K = 1000 gives "
-        "the same relative accuracy at full scale, while K = 100 would make the report mostly about the "
-        "controller's offset, not the train. Above K = 1000 the gain buys little (the train is power-limited "
-        "most of the time), and the linearised loop's slowest mode, the train surging on its couplers against "
-        "the controlled locomotive, is already lightly damped at K = 1000; beyond it `rail_ocp.stability` finds "
-        "no steady state to linearise about, so stability could not be checked. The braking side has the same "
-        "gain: full brake force at an over-speed of (brake limit)/(A K) = "
-        f"{train.brake_max_force_N / (per_volt * k):.2f} m/s (A = {per_volt:.0f} N/V, the steady traction per volt).",
-        "",
-        _gain_note(gains, k),
-        "",
-        '"Shortfall where traction is free": median of v_ref − v over the samples at which no traction limit '
-        "binds, the current is positive and the brakes are off (the loop's own offset). The linear check is "
-        "`rail_ocp.simulate.stability.analyse_loop` on level straight track at 20 m/s (below the power-limited balancing "
-        "speed), same train.",
-        "",
-        "## Figures",
-        "",
-        "Against the chainage of the front of the train; each with the altitude profile above it. Orange shading: "
-        "traction at its power, current or voltage limit.",
-        "",
-    ]
-    out += [f"![{p.stem}]({p.name})" + "\n" for p in figures]
-    out += [
-        "## Files",
-        "",
-        *[f"* `{name}`" for name in files],
-        "",
-        "## Limitations",
-        "",
-        "* The class 232 data are partly estimates (see the header of `scenarios/trains/class232_freight.toml`); "
-        "the motor is the paper's constant-flux DC machine with an effective Ke chosen for the top speed, and the "
-        "power limit stands for the generator.",
-        "* Couplers are linear spring-dampers without slack, so the coupler forces are those of a stiff, "
-        "pre-tensioned train; real draft gear with slack gives larger peaks in run-ins.",
-        "* The brakes act on the whole train at once (air-brake propagation is not modelled) and in proportion "
-        "to mass.",
-        "* The `vehicle` fidelity has one body per vehicle; curving resistance acts, yaw is not simulated.",
-        "* The reference knows the line and the train's brakes, not its traction: it ignores the "
-        "locomotive's 120 km/h top speed (not binding here, 90 % of the "
-        f"{m['max_speed_limit_mps'] * kmh:.0f} km/h limit being {ref_top * kmh:.1f} km/h).",
-        "",
-    ]
-    return "\n".join(out)
+    return (
+        f"The train **exceeds** the speed limit by up to {over:.2f} m/s at km "
+        f"{m['speed_over_limit_front_at_km']:.2f}: a failure of the controller or the reference."
+    )
+
+
+def _shortfall_rows(classes: dict[str, dict[str, Any]]) -> str:
+    """The rows of the shortfall table, one per gradient class."""
+    return "\n".join(
+        f"| {label} | {_pct(c['time_share'])} | {_pct(c['at_traction_limit_share'])} | {_pct(c['braking_share'])} "
+        f"| {_f(c['mean_shortfall_mps'], '.2f')} | {_f(c['max_shortfall_mps'], '.2f')} |"
+        for label, c in classes.items()
+    )
+
+
+def _scenario_fields(m: dict[str, Any], run: LineRun) -> dict[str, Any]:
+    """Fields of the report's scenario and summary sections, in display units."""
+    train, route = run.model.train, run.model.route
+    cp = m["coupler"]
+    return {
+        "route_km": route.length_m / 1e3,
+        "stops": len(route.stops_m),
+        "gradient_min_permil": m["gradient_min"] * 1e3,
+        "gradient_max_permil": m["gradient_max"] * 1e3,
+        "speed_limits_kmh": ", ".join(
+            str(v) for v in sorted({round(v * KMH) for _, v in route.speed_limits_mps})
+        ),
+        "speed_limit_changes": len(route.speed_limits_mps),
+        "curvature_segments": len(route.curvatures),
+        "train_mass_t": m["train_mass_kg"] / 1e3,
+        "power_max_kW": train.power_max_W / 1e3 if train.power_max_W else None,
+        "power_max_MW": train.power_max_W / 1e6 if train.power_max_W else None,
+        "brake_max_kN": train.brake_max_force_N / 1e3,
+        "limit_percent": 100 * run.reference.settings.limit_fraction,
+        "reference_top_kmh": m["max_reference_speed_mps"] * KMH,
+        "journey_min": m["journey_time_s"] / 60,
+        "distance_km": m["distance_m"] / 1e3,
+        "mean_speed_kmh": m["mean_speed_mps"] * KMH,
+        "max_tension_kN": cp.get("max_tension_N", 0) / 1e3,
+        "max_tension_coupler": cp.get("max_tension_coupler", "–"),
+        "max_tension_at_km": cp.get("max_tension_at_km"),
+        "max_compression_kN": cp.get("max_compression_N", 0) / 1e3,
+        "max_compression_coupler": cp.get("max_compression_coupler", "–"),
+        "max_compression_at_km": cp.get("max_compression_at_km"),
+        "first_coupler": cp.get("first_coupler", "–"),
+        "first_coupler_max_kN": cp.get("first_coupler_max_N", 0) / 1e3,
+        "first_coupler_min_kN": cp.get("first_coupler_min_N", 0) / 1e3,
+        "max_speed_kmh": m["max_speed_mps"] * KMH,
+        "max_speed_limit_kmh": m["max_speed_limit_mps"] * KMH,
+        "over": m["speed_over_limit_front_max_mps"],
+        "over_kmh": m["speed_over_limit_front_max_mps"] * KMH,
+        "max_brake_kN": m["max_brake_force_N"] / 1e3,
+        "brake_limit_kN": m["brake_max_force_N"] / 1e3,
+    }
+
+
+def _following_fields(m: dict[str, Any]) -> dict[str, Any]:
+    """Fields of the sections on following the reference and on energy, in display units."""
+    bal = m["balancing_speed_mps"]
+    lost = m["journey_time_s"] - (m["reference_journey_time_s"] or float("nan"))
+    return {
+        "min_cruising_reference_kmh": m["min_cruising_reference_mps"] * KMH,
+        "shortfall_at_limit_mean_kmh": (m["shortfall_at_limit_mean_mps"] or 0) * KMH,
+        "balancing_speed_level_kmh": None if bal["level"] is None else bal["level"] * KMH,
+        "min_cruising_speed_kmh": (m["min_cruising_speed_mps"] or 0) * KMH,
+        "lost": lost,
+        "lost_percent": 100 * lost / m["journey_time_s"],
+        "altitude_drop_m": m["altitude_start_m"] - m["altitude_end_m"],
+    }
+
+
+def _gain_fields(m: dict[str, Any], train: Train, per_volt: float) -> dict[str, Any]:
+    """Fields of the section on the choice of gain: the loop's offset at two gains."""
+    loco = train.motors[0] if train.motors else None
+    emf_per_mps = (
+        loco.back_emf_V_per_rad_per_s * loco.gear_ratio / (0.5 * loco.wheel_diameter_m)
+        if loco
+        else float("nan")
+    )
+    k = m["gain_V_per_mps"]
+    return {
+        "emf_per_mps": emf_per_mps,
+        "offset_at_k100_mps": emf_per_mps * 100 / KMH / 100,
+        "offset_at_k100_percent": 100 * emf_per_mps / 100,
+        "offset_at_k1000_mps": emf_per_mps * 100 / KMH / 1000,
+        "offset_at_k1000_percent": 100 * emf_per_mps / 1000,
+        "full_brake_overspeed_mps": train.brake_max_force_N / (per_volt * k),
+    }
+
+
+def _render(m: dict[str, Any], gains: list[dict[str, Any]], run: LineRun, args: dict[str, Any],
+            figures: list[Path], files: list[str]) -> str:  # fmt: skip
+    """The report: the ``line_report.md`` template filled in from the metrics."""
+    train = run.model.train
+    per_volt = traction_coefficients(train)[0] if train.motors else float("nan")
+    classes = m["shortfall_by_gradient"]
+    texts = {
+        "limit_sentence": _limit_sentence(m),
+        "balancing_speeds": _balancing_speeds(m["balancing_speed_mps"]),
+        "climb_paragraph": _climb_paragraph(m),
+        "shortfall_rows": _shortfall_rows(classes),
+        "energy_rows": "\n".join(
+            f"| {name} | {value:.1f} |" for name, value in m["energy_balance_kWh"].items()
+        ),
+        "coupler_paragraph": _coupler_paragraph(m, per_volt),
+        "gain_table": _gain_note(gains, m["gain_V_per_mps"]),
+        "figure_list": "\n".join(f"![{p.stem}]({p.name})\n" for p in figures),
+        "file_list": "\n".join(f"* `{name}`" for name in files),
+    }
+    inputs = {
+        "m": m,
+        "args": args,
+        "train": train,
+        "route": run.model.route,
+        "k": m["gain_V_per_mps"],
+        "per_volt": per_volt,
+        "time_share": m["time_share"],
+        "climb": classes["climb (> +2 permil)"],
+        "level": classes["level (within 2 permil)"],
+        "descent": classes["descent (< -2 permil)"],
+    }
+    fields = (
+        inputs | texts | _scenario_fields(m, run) | _following_fields(m) | _gain_fields(m, train, per_volt)
+    )
+    return render_template("line_report.md", fields)
 
 
 def write_line_report(
@@ -1148,23 +1166,3 @@ def write_line_report(
     written.append(write_csv(frame, out / "feedback.csv"))
     written.append(write_json(data, out / "summary.json"))
     return written
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """Command-line entry: ``python -m rail_ocp.reports.line_report [--out DIR] [--gain K]``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--route", default="ttobench:CH_StGallen_Wil")
-    parser.add_argument("--train", default="class232_freight")
-    parser.add_argument("--wagons", type=int, default=40)
-    parser.add_argument("--load", default="loaded")
-    parser.add_argument("--fidelity", default="vehicle")
-    parser.add_argument("--gain", type=float, default=DEFAULT_GAIN_V_PER_MPS)
-    parser.add_argument("--out", type=Path, default=Path("results/CH_StGallen_Wil"))
-    a = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    paths = write_line_report(a.route, a.train, a.wagons, a.load, a.fidelity, a.out, gain_V_per_mps=a.gain)
-    print("wrote " + ", ".join(str(p) for p in paths))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

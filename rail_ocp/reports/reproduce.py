@@ -5,9 +5,11 @@ Pipeline position: scenario -> model -> simulate / inverse / compare / stability
 ``results/paper_reproduction.json``, ``results/sweep_gain.csv`` and the figures.
 
 Nothing here is typed in from a previous run: every number of ours in the reports is
-computed when :func:`write_reproduction` runs, both in closed form (:mod:`rail_ocp.steady`,
+computed when :func:`write_reproduction` runs, both in closed form (:mod:`rail_ocp.model.steady`,
 the force balance by hand) and by simulation or the NLP. Only the paper's own figures are
-constants (:data:`PAPER`). Everything is computed first and written last, atomically.
+constants (:data:`PAPER`). The report's text is the template ``templates/paper_reproduction.md``,
+its tables are built here from the results. Everything is computed first and written last,
+atomically.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.compare import sweep_gain
 from rail_ocp.ocp.inverse import InverseResult, solve_inverse
 from rail_ocp.reports.export import summary
+from rail_ocp.reports.templates import render_template
 from rail_ocp.scenario import Train, load_route, load_train
 from rail_ocp.simulate.integrate import (
     FeedbackSettings,
@@ -513,25 +516,45 @@ def _decimals(x: float | None) -> int:
 # ----------------------------------------------------------------------------- reports
 
 
-def _reproduction_md(r: Reproduction) -> str:
-    f = r.facts
-    cf = f["closed_form"]
-    fw, fb, ex = _steady(r.forward), _steady(r.feedback), f["nlp_steady"]
-    rt = _steady(r.inverse.roundtrip)
-    st = f["ipopt"]
-    model = r.model
-    train = model.train
-    v_des = PAPER["desired_fraction"] * model.route.min_speed_limit_mps
-    kc = f["critical_gain_V_per_mps"]["flat1"]
-    kq = f["critical_gain_quasi_steady_current_V_per_mps"]
-    t_fw, t_fb, t_ex = r.forward.journey_time_s, r.feedback.journey_time_s, r.inverse.roundtrip.journey_time_s
-    jcf = f["journey_closed_form_s"]
-    c_m = train.curving_coefficient_m
-    e = f["energy"]
-    sw = r.sweep
-    flat_sw = sw[sw["section"] == "flat1"]
+@dataclass(frozen=True)
+class _Views:
+    """The steady states and solver figures the paper-reproduction report reads."""
 
-    rows_forward = [
+    facts: dict[str, Any]
+    cf: dict[str, dict[str, Any]]  # closed form: method -> section -> steady state
+    fw: dict[str, Any]  # forward run, by section
+    fb: dict[str, Any]  # feedback IS, by section
+    ex: dict[str, Any]  # the exact inverse's NLP, by section
+    rt: dict[str, Any]  # the exact inverse's round trip, by section
+    st: dict[str, Any]  # the exact inverse's solver figures
+    train: Train
+    v_des: float  # desired speed [m/s]
+    kc: float  # critical gain with the current dynamics [V/(m/s)]
+    kq: float  # critical gain with quasi-steady current [V/(m/s)]
+
+    @classmethod
+    def of(cls, r: Reproduction) -> _Views:
+        f = r.facts
+        return cls(
+            facts=f,
+            cf=f["closed_form"],
+            fw=_steady(r.forward),
+            fb=_steady(r.feedback),
+            ex=f["nlp_steady"],
+            rt=_steady(r.inverse.roundtrip),
+            st=f["ipopt"],
+            train=r.model.train,
+            v_des=PAPER["desired_fraction"] * r.model.route.min_speed_limit_mps,
+            kc=f["critical_gain_V_per_mps"]["flat1"],
+            kq=f["critical_gain_quasi_steady_current_V_per_mps"],
+        )
+
+
+def _forward_rows(r: Reproduction, w: _Views) -> list[_Row]:
+    """The forward run at 5.6 V against the paper (§3, Figs. 4-6)."""
+    f, cf, fw, model = w.facts, w.cf, w.fw, r.model
+    c_m = w.train.curving_coefficient_m
+    return [
         _Row(
             "Speed settled on the flat (flat1) [m/s]",
             PAPER["forward_speed_flat_mps"],
@@ -611,7 +634,14 @@ def _reproduction_md(r: Reproduction) -> str:
             f"{f['carbody_lead_m']:.4f} m further on: y = R + {f['carbody_lead_m']:.4f}",
         ),
     ]
-    rows_is = [
+
+
+def _inverse_simulation_rows(r: Reproduction, w: _Views) -> list[_Row]:
+    """The feedback IS and the exact inverse against the paper (§3, Figs. 7-10)."""
+    f, cf, fb, ex = w.facts, w.cf, w.fb, w.ex
+    t_fw, t_fb, t_ex = r.forward.journey_time_s, r.feedback.journey_time_s, r.inverse.roundtrip.journey_time_s
+    jcf = f["journey_closed_form_s"]
+    return [
         _Row(
             "Voltage on the flat, feedback IS K = 500 [V]",
             PAPER["is_voltage_flat_V"],
@@ -701,7 +731,12 @@ def _reproduction_md(r: Reproduction) -> str:
             note="see (e): the exact inverse at 0.45 m/s is as fast as the forward run",
         ),
     ]
-    rows_inputs = [
+
+
+def _input_rows(r: Reproduction, w: _Views) -> list[_Row]:
+    """The inputs and limits the paper states (§2.4, §2.5)."""
+    f, cf, fb, train, model, v_des = w.facts, w.cf, w.fb, w.train, r.model, w.v_des
+    return [
         _Row(
             "Minimum voltage to move the train [V]",
             PAPER["minimum_voltage_V"],
@@ -754,16 +789,30 @@ def _reproduction_md(r: Reproduction) -> str:
             note="we use the parts (4 x 0.1 + 2 x 0.4 + 2.8 = 4.0 kg); see mass_choice.md",
         ),
     ]
-    header = ["Quantity", "Paper", "Ours: closed form", "Ours: simulation / NLP", "Δ closed form",
-              "Δ simulation", "Why they differ (beyond 2 %) / remark"]  # fmt: skip
 
-    def block(rows: list[_Row]) -> str:
-        return _table(header, [row.cells() for row in rows], "lrrrrrl")
 
-    # ---------------------------------------------------------------- exact inverse section
+_ROW_HEADER = [
+    "Quantity",
+    "Paper",
+    "Ours: closed form",
+    "Ours: simulation / NLP",
+    "Δ closed form",
+    "Δ simulation",
+    "Why they differ (beyond 2 %) / remark",
+]
+
+
+def _row_table(rows: list[_Row]) -> str:
+    return _table(_ROW_HEADER, [row.cells() for row in rows], "lrrrrrl")
+
+
+def _steady_voltage_table(w: _Views) -> str:
+    """Steady voltages at 0.45 m/s by section: exact inverse, feedback IS and paper."""
+    cf, ex, rt, fb = w.cf, w.ex, w.rt, w.fb
+    flat, up, down = PAPER["is_voltage_flat_V"], PAPER["is_voltage_incline_V"], PAPER["is_voltage_descent_V"]
+    paper_V = {"flat1": flat, "incline": up, "flat2": flat, "descent": down, "flat3": flat}
     inv_rows = []
-    for name in ("flat1", "incline", "flat2", "descent", "flat3"):
-        paper = {"flat1": 5.6, "flat2": 5.6, "flat3": 5.6, "incline": 6.07, "descent": 5.12}[name]
+    for name, paper in paper_V.items():
         inv_rows.append(
             [
                 name,
@@ -777,6 +826,23 @@ def _reproduction_md(r: Reproduction) -> str:
                 _f(paper, 2),
             ]
         )
+    header = [
+        "Section",
+        "Exact: closed form [V]",
+        "Exact: NLP [V]",
+        "Exact: round trip [V]",
+        "NLP − closed form [V]",
+        "Feedback K = 500: closed form [V]",
+        "Feedback: simulation [V]",
+        "Feedback − NLP [V]",
+        "Paper [V]",
+    ]
+    return _table(header, inv_rows)
+
+
+def _sweep_table(w: _Views, flat_sw: pd.DataFrame) -> str:
+    """The gain sweep on flat1: feedback voltage and error against the closed form."""
+    train, v_des = w.train, w.v_des
     sweep_rows = []
     for _, row in flat_sw.iterrows():
         k = row["gain_V_per_mps"]
@@ -796,12 +862,22 @@ def _reproduction_md(r: Reproduction) -> str:
                 _f(row["speed_error_mps"], 5) if ok else "–",
             ]
         )
-    loop500 = f["loop"][PAPER["gain_V_per_mps"]]
-    loop2000 = f["loop"][2000.0]
-    slope = r.sweep_summary["fitted_slope"]
-    s_inv = f["inverse_slope_V_per_mps"]
-    k_stable = [float(k) for k in flat_sw[flat_sw["stable"]]["gain_V_per_mps"]]
+    header = [
+        "K [V/(m/s)]",
+        "Loop",
+        "V feedback: closed form [V]",
+        "V feedback: simulation [V]",
+        "V exact − V feedback: closed form [V]",
+        "Error: simulation [V]",
+        "K × error [V²/(m/s)]",
+        "Speed error [m/s]",
+    ]
+    return _table(header, sweep_rows)
 
+
+def _energy_table(w: _Views) -> str:
+    """Electrical energy and where it goes, by run."""
+    e = w.facts["energy"]
     energy_rows = [
         [
             m,
@@ -813,236 +889,104 @@ def _reproduction_md(r: Reproduction) -> str:
         ]
         for m in ("forward", "feedback", "inverse")
     ]
+    header = [
+        "Run",
+        "Electrical [J]",
+        "Copper loss ∫R i² [J]",
+        "Back-EMF ∫Ke ω_m i [J]",
+        "Work at the rail ∫X_w v [J]",
+        "Back-EMF / rail work",
+    ]
+    return _table(header, energy_rows)
+
+
+def _deviation_range(deviations: list[float]) -> str:
+    """``"a–b %"``: the smallest and largest of relative deviations, in percent."""
+    return f"{100 * min(deviations):.1f}–{100 * max(deviations):.1f} %"
+
+
+def _reproduction_fields(r: Reproduction) -> dict[str, Any]:
+    """Every field of the ``paper_reproduction.md`` template."""
+    w = _Views.of(r)
+    f, cf, fb, ex, st, train, kc, kq = w.facts, w.cf, w.fb, w.ex, w.st, w.train, w.kc, w.kq
+    t_fw, t_fb, t_ex = r.forward.journey_time_s, r.feedback.journey_time_s, r.inverse.roundtrip.journey_time_s
+    flat_sw = r.sweep[r.sweep["section"] == "flat1"]
+    s_inv = f["inverse_slope_V_per_mps"]
+    k_stable = [float(k) for k in flat_sw[flat_sw["stable"]]["gain_V_per_mps"]]
     step_ours = 0.5 * (cf["inverse"]["incline"].voltage_V - cf["inverse"]["descent"].voltage_V)
     is_names = {
         "flat1": "is_voltage_flat_V",
         "incline": "is_voltage_incline_V",
         "descent": "is_voltage_descent_V",
     }
-    dev_fb = [abs(fb[n].voltage_V / PAPER[k] - 1) for n, k in is_names.items()]
-    dev_ex = [abs(ex[n].voltage_V / PAPER[k] - 1) for n, k in is_names.items()]
-    rng_fb = f"{100 * min(dev_fb):.1f}–{100 * max(dev_fb):.1f} %"
-    rng_ex = f"{100 * min(dev_ex):.1f}–{100 * max(dev_ex):.1f} %"
-    m_dev = [
-        abs(f[k] / train.mass_kg - 1)
-        for k in (
-            "gravity_mass_from_traction_kg",
-            "gravity_mass_from_is_step_exact_kg",
-            "gravity_mass_from_is_step_feedback_kg",
-        )
-    ]
-    m_rng = f"{100 * min(m_dev):.1f}–{100 * max(m_dev):.1f} %"
-    incline_gap = f["closed_form"]["forward"]["incline"].speed_mps - PAPER["forward_speed_incline_mps"]
+    gravity_masses = (
+        "gravity_mass_from_traction_kg",
+        "gravity_mass_from_is_step_exact_kg",
+        "gravity_mass_from_is_step_feedback_kg",
+    )
+    tables = {
+        "forward_table": _row_table(_forward_rows(r, w)),
+        "inverse_simulation_table": _row_table(_inverse_simulation_rows(r, w)),
+        "inputs_table": _row_table(_input_rows(r, w)),
+        "steady_voltage_table": _steady_voltage_table(w),
+        "sweep_table": _sweep_table(w, flat_sw),
+        "energy_table": _energy_table(w),
+    }
+    inputs = {
+        "facts": f,
+        "st": st,
+        "paper": PAPER,
+        "cf": cf,
+        "fb": fb,
+        "ex": ex,
+        "train": train,
+        "loop500": f["loop"][PAPER["gain_V_per_mps"]],
+        "loop2000": f["loop"][2000.0],
+        "c_m": train.curving_coefficient_m,
+        "kc": kc,
+        "kq": kq,
+        "s_inv": s_inv,
+        "slope": r.sweep_summary["fitted_slope"],
+        "t_fw": t_fw,
+        "t_fb": t_fb,
+        "t_ex": t_ex,
+        "restart_s": RESTART_S,
+        "step_ours": step_ours,
+        "incline_gap": cf["forward"]["incline"].speed_mps - PAPER["forward_speed_incline_mps"],
+        "rng_fb": _deviation_range([abs(fb[n].voltage_V / PAPER[k] - 1) for n, k in is_names.items()]),
+        "rng_ex": _deviation_range([abs(ex[n].voltage_V / PAPER[k] - 1) for n, k in is_names.items()]),
+        "m_rng": _deviation_range([abs(f[k] / train.mass_kg - 1) for k in gravity_masses]),
+    }
+    derived = {
+        "feedback_later_s": t_fb - t_fw,
+        "inverse_later_s": t_ex - t_fw,
+        "gap_flat_V": fb["flat1"].voltage_V - ex["flat1"].voltage_V,
+        "gap_incline_V": fb["incline"].voltage_V - ex["incline"].voltage_V,
+        "gap_descent_V": fb["descent"].voltage_V - ex["descent"].voltage_V,
+        "stable_gains": ", ".join(f"{k:g}" for k in k_stable),
+        "gain_error_limit": s_inv * cf["inverse"]["flat1"].voltage_V,
+        "critical_gain_by_section": ", ".join(
+            f"{n} {k:.0f}" for n, k in f["critical_gain_V_per_mps"].items()
+        ),
+        "inductance_shrink": kq / kc,
+        "gain_margin": kc / PAPER["gain_V_per_mps"],
+        "error_floor_V": s_inv * cf["inverse"]["flat1"].voltage_V / kc,
+        "feedback_rms_ratio": f["feedback_tracking_rms_mps"] / st["roundtrip_tracking_rms_mps"],
+        "reference_for_045_mps": 0.45 + cf["inverse"]["flat1"].voltage_V / PAPER["gain_V_per_mps"],
+        "gravity_mass_mean_kg": 0.5 * (f["gravity_mass_up_kg"] + f["gravity_mass_down_kg"]),
+        "step_excess_pct": 100 * (step_ours / 0.475 - 1),
+        "incline_offset_pct": _pct(cf["inverse"]["incline"].voltage_V, 6.07),
+        "descent_offset_pct": _pct(cf["inverse"]["descent"].voltage_V, 5.12),
+        "curving_specific_permil": 1000 * f["curving_specific"],
+        "paper_curve_dip_mps": PAPER["forward_speed_flat_mps"] - PAPER["forward_curve_min_speed_mps"],
+        "incline_time_lost_s": 5.0 / cf["forward"]["incline"].speed_mps - 5.0 / 0.45,
+        "descent_time_gained_s": 5.0 / 0.45 - 5.0 / cf["forward"]["descent"].speed_mps,
+    }
+    return tables | inputs | derived
 
-    text = f"""# The paper reproduced: every figure it reports, beside ours
 
-Generated by `railocp reproduce` (`rail_ocp/reports/reproduce.py`); do not edit by hand. Every
-number of ours below was computed by the run that wrote this file, on the paper's train
-(`scenarios/trains/br232_gondola.toml`) and test route (`scenarios/routes/test.toml`).
-Paper: *Speed Control of a Freight Train Based on an Inverse Simulation Approach*.
-
-Two columns of ours: **closed form** is the steady force balance of the paper's equations
-solved by hand (`rail_ocp.steady`: every body at one speed, di/dt = 0), the whole train on
-the section; **simulation / NLP** is the multi-body model (`rail_ocp.model`), integrated by
-CVODES (forward, feedback IS) or solved as a collocation NLP by Ipopt (exact inverse), read
-as the mean over the last 1 s during which the whole train was on the section. Δ is
-(ours − paper) / paper. Letters (a)–(f) refer to the explanations at the end.
-
-## Summary
-
-* **Reproduced** (within the paper's rounding or 1 %): the 5.6 V / 0.45 m/s operating point,
-  the incline traction 2.26 N (forward) and 2.27 N (IS), the IS voltages 5.6 / 6.07 / 5.12 V
-  *as those of the exact inverse at 0.45 m/s* ({rng_ex}), the geometry of the curve
-  (x = 25.92154 m, y = 0.92154 m at the curve's end).
-* **Calibrated, not predicted**: the 0.447 m/s minimum in the curve. The paper gives no
-  curving-resistance law or value; our coefficient C = {c_m:g} m is fitted to this figure.
-* **Not reproduced**: the gradient speeds 0.39 / 0.51 m/s (ours {_f(cf["forward"]["incline"].speed_mps, 3)}
-  / {_f(cf["forward"]["descent"].speed_mps, 3)}), hence the descent does not exceed the restriction;
-  the ~2 s journey-time gap (ours {t_fb - t_fw:.2f} s feedback, {t_ex - t_fw:+.2f} s exact inverse);
-  the 2 V minimum voltage (ours {f["stall_voltage_flat_V"]:.3f} V); the paper's claim that feedback
-  instability "is not an issue" holds at K = 500 but not for K above {kc:.0f} V/(m/s).
-* **The feedback IS of Eq. (17) at K = 500 does not give the paper's IS voltages**: it gives
-  {_f(fb["flat1"].voltage_V, 2)} / {_f(fb["incline"].voltage_V, 2)} / {_f(fb["descent"].voltage_V, 2)} V at
-  {_f(fb["flat1"].speed_mps, 3)} m/s ({rng_fb} below), a proportional loop's 1/K error, see (a).
-
-## Forward simulation at 5.6 V (paper §3, Figs. 4–6)
-
-{block(rows_forward)}
-
-## Inverse simulation (paper §3, Figs. 7–10)
-
-{block(rows_is)}
-
-## Inputs and limits the paper states (§2.4, §2.5)
-
-{block(rows_inputs)}
-
-Also inputs, as the paper: gain K = {PAPER["gain_V_per_mps"]:g} V/(m/s), σ = {PAPER["sigma_per_s"]:g} 1/s in
-Eq. (18), gear ratio G = {train.motors[0].gear_ratio:g}, every mass, stiffness, damping, inertia and
-motor constant of §2.2–2.4. Ours only: the body spacing (estimated for a 1:22.5 model), the
-curving coefficient (calibrated) and the smoothing widths (docs/model.md). The paper's
-"5.6 V is the maximum the train can handle in the curve without derailing" has no
-counterpart: the model has no derailment criterion.
-
-## The exact inverse against the feedback IS
-
-### Steady voltages at 0.45 m/s
-
-The exact inverse holds the carbody on the reference of Eq. (18); its steady voltage is the
-closed form V = (resistance(0.45 m/s) + B · 0.45) / A with A = {f["a_coef"]:.6f} N/V and
-B = {f["b_coef"]:.6f} N s/m (traction = A V − B v, Eqs. 4–7).
-
-{_table(["Section", "Exact: closed form [V]", "Exact: NLP [V]", "Exact: round trip [V]", "NLP − closed form [V]", "Feedback K = 500: closed form [V]", "Feedback: simulation [V]", "Feedback − NLP [V]", "Paper [V]"], inv_rows)}
-
-The feedback loop at K = 500 sits **{fb["flat1"].voltage_V - ex["flat1"].voltage_V:+.3f} V** below the exact inverse on
-the flat ({fb["incline"].voltage_V - ex["incline"].voltage_V:+.3f} V up, {fb["descent"].voltage_V - ex["descent"].voltage_V:+.3f} V down). To first order
-in 1/K the gap is (dV_inv/dv) · V / K with dV_inv/dv = (b + B + 2 c v) / A = {s_inv:.3f} V/(m/s):
-{f["first_order_gap_V"]:.4f} V on the flat. Exactly, for a loop linear in v, the gap is
-s V_exact / (K + s), s = {s_inv:.2f} V/(m/s).
-
-### Gain sweep: the error falls as 1/K (`rail_ocp.ocp.compare.sweep_gain`, flat1)
-
-{_table(["K [V/(m/s)]", "Loop", "V feedback: closed form [V]", "V feedback: simulation [V]", "V exact − V feedback: closed form [V]", "Error: simulation [V]", "K × error [V²/(m/s)]", "Speed error [m/s]"], sweep_rows)}
-
-Fitted slope of log(error) against log(K) over the stable gains {", ".join(f"{k:g}" for k in k_stable)}:
-**{slope:.3f}** (−1 for a pure 1/K law; the exact law s V/(K + s) bends it at the low gains:
-K × error tends to s · V_exact = {s_inv * cf["inverse"]["flat1"].voltage_V:.2f} V²/(m/s)). The incline and descent
-columns are in `sweep_gain.csv`; the figure is `sweep_gain.png`.
-
-### Stability (`rail_ocp.stability`) against "instability is not an issue"
-
-* Critical gain of the loop linearised at the steady state, with the current dynamics of
-  Eq. (6): **{kc:.0f} V/(m/s)** on every straight section (the gradient does not move it:
-  {", ".join(f"{n} {k:.0f}" for n, k in f["critical_gain_V_per_mps"].items())}); with the current taken as
-  quasi-steady (L → 0): {kq:.0f} V/(m/s). The inductance of Eq. (6) shrinks the stable range
-  {kq / kc:.1f}-fold.
-* At K = 500 the loop is stable with a margin of {kc / PAPER["gain_V_per_mps"]:.1f}×; its least damped
-  oscillatory mode has ζ = {loop500["min_damping_ratio"]["zeta"]:.2f} at {loop500["min_damping_ratio"]["frequency_rad_per_s"]:.0f} rad/s — the "damped
-  oscillatory transient responses" the paper mentions. At K = 2000, ζ = {loop2000["min_damping_ratio"]["zeta"]:.3f}
-  at {loop2000["min_damping_ratio"]["frequency_rad_per_s"]:.0f} rad/s.
-* Past the critical gain the clipped loop does not diverge but ends in a saturated limit
-  cycle, the voltage chattering between 0 and 20 V (K = 5000 in the sweep).
-* So the paper's statement holds for its K = 500, but Eq. (16)'s "sufficiently large gain"
-  is bounded: the 1/K error cannot be pushed below {s_inv * cf["inverse"]["flat1"].voltage_V / kc:.3f} V (its value at the
-  critical gain) by feedback alone. The exact inverse has no such floor.
-
-### Tracking, round trip and solver
-
-* Tracking floor of the exact inverse after the first second: max |v − v_ref| =
-  {st["tracking_max_after_1s_mps"]:.1e} m/s in the NLP, {st["roundtrip_tracking_max_after_1s_mps"]:.1e} m/s in the round trip
-  (RMS over the whole run {st["tracking_rms_mps"]:.1e} / {st["roundtrip_tracking_rms_mps"]:.1e} m/s). What is left is the
-  piecewise-constant voltage on {st["interval_s"]:g} s intervals and the voltage-change penalty at
-  the stair steps, not physics. Feedback IS after 2 s: RMS {f["feedback_tracking_rms_mps"]:.1e} m/s, max
-  {f["feedback_tracking_max_mps"]:.1e} m/s, i.e. {f["feedback_tracking_rms_mps"] / st["roundtrip_tracking_rms_mps"]:.0f}× the exact inverse's RMS.
-* Round trip: CVODES run under the NLP's voltage, with the yaw states the NLP left out;
-  its speed differs from the NLP's by at most {st["roundtrip_speed_difference_max_mps"]:.1e} m/s (at the start transient).
-* Ipopt: {st["ipopt_status"]} in **{st["ipopt_iterations"]} iterations**, solve {st["solve_time_s"]:.2f} s (build
-  {st["build_time_s"]:.2f} s, warm start from the feedback IS); {st["nlp_variables"]} variables,
-  {st["nlp_constraints"]} constraints; {st["intervals"]} intervals of {st["interval_s"]:g} s, Radau degree {st["degree"]}.
-
-### Energy (electrical, ∫ V · i dt over both motors)
-
-{_table(["Run", "Electrical [J]", "Copper loss ∫R i² [J]", "Back-EMF ∫Ke ω_m i [J]", "Work at the rail ∫X_w v [J]", "Back-EMF / rail work"], energy_rows)}
-
-Journey times: forward {t_fw:.2f} s, feedback IS {t_fb:.2f} s, exact inverse {t_ex:.2f} s. The
-paper reports no energy; see (c) for why our energy figure is the electrical one.
-
-## Explanations
-
-**(a) A proportional loop has a steady-state error of order 1/K.** Eq. (17),
-V = K (v_des − v), needs a speed error to produce any voltage: in steady state
-v = v_des − V/K. At K = 500 the closed form gives {_f(cf["feedback"]["flat1"].voltage_V, 2)} / {_f(cf["feedback"]["incline"].voltage_V, 2)} /
-{_f(cf["feedback"]["descent"].voltage_V, 2)} V with v = {_f(cf["feedback"]["incline"].speed_mps, 4)}–{_f(cf["feedback"]["descent"].speed_mps, 4)} m/s (≈ 0.439), not the
-{_f(cf["inverse"]["flat1"].voltage_V, 2)} / {_f(cf["inverse"]["incline"].voltage_V, 2)} / {_f(cf["inverse"]["descent"].voltage_V, 2)} V of the train at 0.45 m/s; our simulation agrees
-with the closed form to 1e-4 V. The paper's IS figures, 5.6 / 6.07 / 5.12 V, are within
-{rng_ex} of the latter and {rng_fb} from the former, and the paper calls them "the voltage
-required to maintain a speed of 0.45 m/s". This suggests that the paper's IS numbers are
-those of the train at 0.45 m/s, i.e. near the exact inverse, and not of Eq. (17) with
-v_des = 0.45 m/s at K = 500 as written (a loop reaching 0.45 m/s at K = 500 would need a
-reference of about {0.45 + cf["inverse"]["flat1"].voltage_V / PAPER["gain_V_per_mps"]:.4f} m/s, or integral action). We cannot tell which.
-
-**(b) The gradient speeds 0.39 / 0.51 m/s do not follow from the paper's equations.** At
-5.6 V the closed form gives {_f(cf["forward"]["incline"].speed_mps, 4)} / {_f(cf["forward"]["descent"].speed_mps, 4)} m/s, and the
-simulation the same. The mass reading (the paper's 4.2 kg locomotive against the 4.0 kg of
-its parts) explains only {f["mass_shift_up_mps"]:.4f} m/s of the {incline_gap:.4f} m/s gap on the incline
-(`mass_choice.md`). Solving the forward balance A V − B v = a + b v + c v² ± M g sin θ for
-the *gravity* mass M that gives the paper's speeds: **M = {f["gravity_mass_up_kg"]:.2f} kg** from 0.39 m/s
-and **M = {f["gravity_mass_down_kg"]:.2f} kg** from 0.51 m/s (±{f["gravity_mass_rounding_kg"]:.2f} kg for the rounding of
-the speeds), against our {train.mass_kg:.2f} kg. Both are consistent with
-M = 4.2 + 1.85 + 1.8 = {f["hypothesis_mass_kg"]:.2f} kg, as if the 1.8 kg container were counted twice
-(once in the wagon's 1.85 kg, once more) in the gravity term: that M gives
-{f["hypothesis_speed_up_mps"]:.4f} / {f["hypothesis_speed_down_mps"]:.4f} m/s. **This is a hypothesis, and the paper's other
-figures argue against it**: with M = {f["hypothesis_mass_kg"]:.2f} kg the incline traction would be
-{f["hypothesis_traction_up_N"]:.2f} N (paper 2.26 N) and the exact IS voltages {f["hypothesis_is_voltage_up_V"]:.2f} / {f["hypothesis_is_voltage_down_V"]:.2f} V
-(paper 6.07 / 5.12 V). The paper's 2.26 N at 5.6 V lies on the motor line A V − B v at
-v = {f["v_at_paper_traction_mps"]:.4f} m/s — our speed, not 0.39 — and implies M = {f["gravity_mass_from_traction_kg"]:.2f} kg; its IS
-gravity step (6.07 − 5.12)/2 = 0.475 V implies M = {f["gravity_mass_from_is_step_exact_kg"]:.2f} kg (exact inverse) or
-{f["gravity_mass_from_is_step_feedback_kg"]:.2f} kg (feedback at K = 500). So the paper's traction and voltage figures agree
-with the parts' {train.mass_kg:.2f} kg to {m_rng}, its gradient speeds with ~{0.5 * (f["gravity_mass_up_kg"] + f["gravity_mass_down_kg"]):.1f} kg: they are not mutually
-consistent under its equations, and we cannot reproduce the speeds without contradicting
-the rest. We keep the paper's equations and masses. (Our gravity step is
-{step_ours:.3f} V against the paper's 0.475 V, {100 * (step_ours / 0.475 - 1):.1f} % more: that is the
-{_pct(cf["inverse"]["incline"].voltage_V, 6.07)} / {_pct(cf["inverse"]["descent"].voltage_V, 5.12)} offset of our exact IS voltages on the gradients.)
-
-**(c) Eq. (7) has no gear ratio; Eq. (4) has one.** The back-EMF sees the motor speed
-ω_m = G ω_w (Eqs. 4, 6) but the force at the rail is X_w = 2 K_t i / r_w per wheelset
-(Eq. 7) — the motor torque, not the geared-up wheel torque. With two wheelsets per motor,
-electrical power converted by the back-EMF, K_e G (v/r_w) i, and mechanical power at the
-rail, 4 K_t i v / r_w, differ by K_e G / (4 K_t) = G/4 = **{f["electro_mechanical_ratio"]:.1f}** (K_e and K_t are
-numerically equal, 0.01). The energy table confirms it: back-EMF energy / rail work
-= 7.50 in every run. The model thus destroys 6.5/7.5 of the converted power; we follow the
-paper's equations, so our energy figure is the electrical ∫ V · i dt, the energy the
-controller delivers, not the mechanical work.
-
-**(d) The curve dip is a calibrated curving resistance.** Every body j on a curve feels
-F_j = m_j g C |κ(s_j)| tanh(v_j / v_s) (`rail_ocp/model/train_model.py`), i.e. a specific resistance
-C/R per unit weight (the form of Röckl's formula), with C = {c_m:g} m chosen so that the
-whole train in the curve runs at 0.447 m/s at 5.6 V: C/R = {1000 * f["curving_specific"]:.2f} ‰, a force of
-{f["curving_force_N"]:.4f} N on the train. The paper names "curving resistance" but gives no law; its
-model is built on Eq. (1), the body-frame surge–sway–yaw equations m(u̇ − v r) = X,
-m(v̇ + u r) = Y, I ṙ = N. In track coordinates with the lateral constraint (every body
-on the rails, no sway relative to the track, r = κ u), the sway equation gives the
-centripetal force m κ u² that the rails supply (the paper's "sway force ... taken to be
-the centripetal force"), and the surge equation loses its coupling term m v r, which does no
-work in any case (the Coriolis matrix of Eq. 1 is skew-symmetric). So the constrained longitudinal dynamics have no
-curve term at all, and a curving resistance stands in for whatever slows the paper's train.
-If instead the paper's plotted speed is the carbody's *body-frame surge component*, a yaw lag
-Δψ behind the track heading reduces it by cos Δψ without any loss: our carbody lags by up to
-{f["carbody_yaw_lag_max_rad"]:.3f} rad in the curve (Eqs. 11–15: each of its two stages lags by c_ψ/k_ψ · κ v), and with
-the curving resistance switched off (C = 0, same run otherwise; integrated with CVODES restarted
-every {RESTART_S:g} s, because with C = 0 an adaptive step can jump over the 0.05 m transition where
-Eq. (10)'s yaw moment acts) its surge component dips to
-{f["surge_component_min_mps"]:.4f} m/s: a dip of {f["surge_component_dip_mps"]:.4f} m/s, against the paper's
-{PAPER["forward_speed_flat_mps"] - PAPER["forward_curve_min_speed_mps"]:.3f} m/s below 0.45 — the same order. We cannot tell which the paper plots. (The calibrated run itself,
-integrated in 20 s chunks, agrees in yaw with a restarted integration to {f["yaw_check_rad"]:.1e} rad: its
-curving resistance makes CVODES resolve every transition.)
-
-**(e) Journey times.** The closed-form columns are Σ (section length / steady speed) for
-the carbody from its start to the finish, without the start transient. Our forward run
-loses {5.0 / cf["forward"]["incline"].speed_mps - 5.0 / 0.45:.2f} s on the incline and gains
-{5.0 / 0.45 - 5.0 / cf["forward"]["descent"].speed_mps:.2f} s on the descent against 0.45 m/s; the feedback IS is slower than
-the forward run because it holds 0.439 m/s, not because the forward run speeds downhill.
-With the paper's own section speeds the forward run would take
-{f["journey_paper_speeds_forward_s"]:.2f} s against {f["journey_paper_speeds_is_s"]:.2f} s at a steady 0.45 m/s, so an IS that holds
-0.45 m/s cannot be ~2 s slower than it on this route: the paper's 2 s must come from the start
-transient or from an IS below 0.45 m/s, which would again point to the 1/K error of (a).
-
-**(f) Minimum voltage.** At rest the motor's force is A V (no back-EMF), against the
-Davis constant terms a_loco + a_wagon = {f["davis"][0]:.2f} N: the train moves off on the flat above
-V = {f["davis"][0]:.2f} / {f["a_coef"]:.4f} = **{f["stall_voltage_flat_V"]:.3f} V** ({f["stall_voltage_incline_V"]:.3f} V on the incline). The
-paper's 2 V is presumably a property of the real G-scale model (static friction, gear and
-brush friction) that Eqs. (6)–(9) do not contain: it would take a breakaway force of
-A · 2 V = {f["breakaway_force_for_2V_N"]:.2f} N. Below the stall voltage our model does not stop dead either: the
-constant Davis term is multiplied by tanh(v / {train.sign_speed_mps:g} m/s), so at half the stall voltage
-the train creeps at {f["creep_speed_at_half_stall_mps"]:.4f} m/s.
-
-## Figures
-
-`forward_*.png` (Figs. 4–6), `feedback_*.png` (Figs. 7–10), `compare_*.png` (feedback IS,
-exact inverse and forward run on shared axes, with zoomed speed and voltage panels),
-`sweep_gain.png`.
-"""
-    return text
+def _reproduction_md(r: Reproduction) -> str:
+    return render_template("paper_reproduction.md", _reproduction_fields(r))
 
 
 def _mass_md(r: Reproduction) -> str:
