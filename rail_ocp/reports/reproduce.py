@@ -989,46 +989,62 @@ def _reproduction_md(r: Reproduction) -> str:
     return render_template("paper_reproduction.md", _reproduction_fields(r))
 
 
-def _mass_md(r: Reproduction) -> str:
-    model = r.model
-    train, heavy = model.train, r.heavy["train"]
-    v_des = PAPER["desired_fraction"] * model.route.min_speed_limit_mps
+@dataclass(frozen=True)
+class _MassRuns:
+    """The runs with the locomotive's parts (4.0 kg) and as quoted (4.2 kg), and their
+    steady states by section."""
+
+    runs: dict[str, tuple[Train, Solution, Solution, InverseResult]]  # train, forward, feedback, inverse
+    steady: dict[str, tuple[dict[str, Any], dict[str, Any], dict[str, Any]]]  # forward, feedback, NLP
+    sections: dict[str, tuple[float, float, float, float]]
+    v_des: float  # desired speed [m/s]
+
+    @classmethod
+    def of(cls, r: Reproduction) -> _MassRuns:
+        runs = {
+            "parts": (r.model.train, r.forward, r.feedback, r.inverse),
+            "quoted": (r.heavy["train"], r.heavy["forward"], r.heavy["feedback"], r.heavy["inverse"]),
+        }
+        steady = {
+            key: (_steady(fw), _steady(fb), {s.section: s for s in inv.nlp.section_steady() if s is not None})
+            for key, (_, fw, fb, inv) in runs.items()
+        }
+        v_des = PAPER["desired_fraction"] * r.model.route.min_speed_limit_mps
+        return cls(runs, steady, _sections(r.model), v_des)
+
+
+def _mass_steady_table(w: _MassRuns, kind: str) -> str:
+    """Steady speed (``kind`` "forward") or voltage ("feedback", "inverse") by section, for
+    both masses, in closed form and simulated."""
     gain, volts = PAPER["gain_V_per_mps"], PAPER["forward_voltage_V"]
-    secs = _sections(model)
-    runs = {
-        "parts": (train, r.forward, r.feedback, r.inverse),
-        "quoted": (heavy, r.heavy["forward"], r.heavy["feedback"], r.heavy["inverse"]),
-    }
-    steady = {
-        key: (_steady(fw), _steady(fb), {s.section: s for s in inv.nlp.section_steady() if s is not None})
-        for key, (_, fw, fb, inv) in runs.items()
-    }
     paper_v = {"flat1": 0.45, "incline": 0.39, "flat2": 0.45, "descent": 0.51, "flat3": 0.45}
     paper_u = {"flat1": 5.6, "incline": 6.07, "flat2": 5.6, "descent": 5.12, "flat3": 5.6}
+    rows = []
+    for name in ("flat1", "incline", "flat2", "descent", "flat3"):
+        _, _, gr, _ = w.sections[name]
+        vals = []
+        for key in ("parts", "quoted"):
+            tr = w.runs[key][0]
+            fw, fb, ex = w.steady[key]
+            if kind == "forward":
+                vals += [forward_steady(tr, volts, gr).speed_mps, fw[name].speed_mps]
+            elif kind == "feedback":
+                vals += [feedback_steady(tr, gain, w.v_des, gr).voltage_V, fb[name].voltage_V]
+            else:
+                vals += [inverse_steady(tr, w.v_des, gr).voltage_V, ex[name].voltage_V]
+        paper = (paper_v if kind == "forward" else paper_u)[name]
+        rows.append([name, _f(paper, 2), *(_f(v) for v in vals), _signed(vals[3] - vals[1])])
+    unit = "m/s" if kind == "forward" else "V"
+    return _table(
+        ["Section", f"Paper [{unit}]", "4.0 kg: closed form", "4.0 kg: simulation",
+         "4.2 kg: closed form", "4.2 kg: simulation", "Change (simulation)"], rows,
+    )  # fmt: skip
 
-    def table(kind: str) -> str:
-        rows = []
-        for name in ("flat1", "incline", "flat2", "descent", "flat3"):
-            _, _, gr, _ = secs[name]
-            vals = []
-            for key in ("parts", "quoted"):
-                tr = runs[key][0]
-                fw, fb, ex = steady[key]
-                if kind == "forward":
-                    vals += [forward_steady(tr, volts, gr).speed_mps, fw[name].speed_mps]
-                elif kind == "feedback":
-                    vals += [feedback_steady(tr, gain, v_des, gr).voltage_V, fb[name].voltage_V]
-                else:
-                    vals += [inverse_steady(tr, v_des, gr).voltage_V, ex[name].voltage_V]
-            paper = (paper_v if kind == "forward" else paper_u)[name]
-            rows.append([name, _f(paper, 2), *(_f(v) for v in vals), _signed(vals[3] - vals[1])])
-        unit = "m/s" if kind == "forward" else "V"
-        return _table(
-            ["Section", f"Paper [{unit}]", "4.0 kg: closed form", "4.0 kg: simulation",
-             "4.2 kg: closed form", "4.2 kg: simulation", "Change (simulation)"], rows,
-        )  # fmt: skip
 
-    extra = []
+def _mass_figures_table(w: _MassRuns) -> str:
+    """Traction, curve speed, journey times and energies for both masses."""
+    runs, steady = w.runs, w.steady
+    rows = []
     for label, get in (
         ("Incline traction, forward [N]", lambda k: steady[k][0]["incline"].tractive_force_N),
         ("Minimum speed in the curve, forward [m/s]", lambda k: _curve_min(runs[k][1])),
@@ -1040,56 +1056,32 @@ def _mass_md(r: Reproduction) -> str:
         ("Energy, exact inverse [J]", lambda k: runs[k][3].roundtrip.energy_J),
     ):
         a, b = get("parts"), get("quoted")
-        extra.append([label, _f(a), _f(b), _signed(b - a)])
-    shift = (
-        forward_steady(train, volts, secs["incline"][2]).speed_mps
-        - forward_steady(heavy, volts, secs["incline"][2]).speed_mps
+        rows.append([label, _f(a), _f(b), _signed(b - a)])
+    return _table(["Figure", "4.0 kg", "4.2 kg", "Change"], rows)
+
+
+def _mass_md(r: Reproduction) -> str:
+    w = _MassRuns.of(r)
+    train, heavy = r.model.train, r.heavy["train"]
+    volts, incline = PAPER["forward_voltage_V"], w.sections["incline"][2]
+    return render_template(
+        "mass_choice.md",
+        {
+            "train": train,
+            "heavy": heavy,
+            "heavy_carbody_kg": HEAVY_CARBODY_KG,
+            "forward_table": _mass_steady_table(w, "forward"),
+            "feedback_table": _mass_steady_table(w, "feedback"),
+            "inverse_table": _mass_steady_table(w, "inverse"),
+            "figures_table": _mass_figures_table(w),
+            "shift": forward_steady(train, volts, incline).speed_mps
+            - forward_steady(heavy, volts, incline).speed_mps,
+            "gap": forward_steady(train, volts, incline).speed_mps - 0.39,
+            "gap_down": 0.51 - forward_steady(train, volts, -incline).speed_mps,
+            "incline_voltage_rise_V": inverse_steady(heavy, w.v_des, incline).voltage_V
+            - inverse_steady(train, w.v_des, incline).voltage_V,
+        },
     )
-    gap = forward_steady(train, volts, secs["incline"][2]).speed_mps - 0.39
-    gap_down = 0.51 - forward_steady(train, volts, -secs["incline"][2]).speed_mps
-    return f"""# The locomotive's mass: 4.0 kg (its parts) or 4.2 kg (as quoted)
-
-Generated by `railocp reproduce` (`rail_ocp/reports/reproduce.py`); do not edit by hand.
-
-The paper (§2.4) quotes the locomotive at 4.2 kg: "0.1 kg per wheelset, 0.4 kg per bogie
-frame and 2.8 kg for the carbody", which add up to 4 × 0.1 + 2 × 0.4 + 2.8 = 4.0 kg. The
-scenario uses the parts, {train.mass_kg:.2f} kg for the train. Here the 4.2 kg reading puts the
-missing 0.2 kg on the carbody ({HEAVY_CARBODY_KG:g} kg instead of 2.8 kg, {heavy.mass_kg:.2f} kg in all), through the
-parameter vector of the same model (`model.parameter_vector(**{{"loco.carbody mass [kg]": 3.0}})`,
-no rebuild). The mass enters gravity on the gradients, the curving resistance and the
-inertia; the Davis resistance of each vehicle is fixed by Eqs. (8)–(9) whatever its mass.
-
-Closed form: `rail_ocp.steady` on the train with the heavier carbody. Simulation: the
-multi-body model, mean over the last 1 s with the whole train on the section; for the exact
-inverse, the NLP solved again with the 4.2 kg parameter vector.
-
-## Forward simulation at 5.6 V: steady speed
-
-{table("forward")}
-
-## Feedback IS at K = 500: steady voltage
-
-{table("feedback")}
-
-## Exact inverse at 0.45 m/s: steady voltage
-
-{table("inverse")}
-
-## Other figures
-
-{_table(["Figure", "4.0 kg", "4.2 kg", "Change"], extra)}
-
-## Conclusion
-
-The extra 0.2 kg slows the train on the incline by {shift:.4f} m/s in closed form, a tenth of the
-{gap:.4f} m/s between our incline speed and the paper's 0.39 m/s (on the descent it speeds the
-train up by as much, against a gap of {gap_down:.4f} m/s to 0.51 m/s), and raises the inclined IS voltage
-by {inverse_steady(heavy, v_des, secs["incline"][2]).voltage_V - inverse_steady(train, v_des, secs["incline"][2]).voltage_V:.4f} V. On the flat
-nothing changes but the start transient, so the 5.6 V / 0.45 m/s operating point is the same
-for both readings. The mass choice does not explain the gap to the paper's gradient figures
-(see `paper_reproduction.md`, explanation (b)); the paper's 2.26 N incline traction agrees
-better with the parts (4.0 kg) than with 4.2 kg.
-"""
 
 
 def _json(r: Reproduction) -> dict[str, Any]:
