@@ -80,6 +80,7 @@ class TrainModel:
         self.geometry = RouteGeometry(route)
         self.nb = len(train.bodies)
         self.nm = len(train.motors)
+        self.motor_counts = np.array([m.count for m in train.motors], dtype=float)
         self.ref = train.body_index(train.reference_body)
         self._build_parameters()
         self._build()
@@ -249,6 +250,8 @@ class TrainModel:
         profile = ca.SX.sym("profile", 2 * nb)
         grad, kappa = profile[:nb], profile[nb:]
 
+        # Each body's force, summed term by term in a fixed order: links, traction, Davis,
+        # gravity and curving, friction brakes.
         force = [ca.SX(0) for _ in range(nb)]
         link_force = self._link_tensions(e, v)
         for link, tension in zip(t.links, link_force, strict=True):
@@ -444,7 +447,6 @@ class TrainModel:
             ["x", "voltage_V", "p"],
             ["xdot"],
         )
-        self.motor_counts = np.array([m.count for m in self.train.motors], dtype=float)
 
     def _build_output_function(
         self, outputs: dict[str, ca.SX], profile: ca.SX, profile_at_bodies: ca.SX
