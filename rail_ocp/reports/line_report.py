@@ -136,7 +136,7 @@ def _limit_components(model: TrainModel, speed: np.ndarray) -> tuple[np.ndarray,
     stacked = np.min(np.vstack(list(comps.values())), axis=0)
     if not np.allclose(stacked, hi, rtol=1e-9, atol=1e-6):
         raise RuntimeError(
-            "rail_ocp.simulate.integrate.voltage_limits no longer matches the limits this report names"
+            "rail_ocp.simulate.integrate.voltage_limits does not match the limits this report names"
         )
     return lo, comps | {"upper": hi}
 

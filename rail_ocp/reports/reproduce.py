@@ -285,50 +285,86 @@ def _min_damping(eig: np.ndarray) -> dict[str, float]:
     return {"zeta": float(zeta[k]), "frequency_rad_per_s": float(abs(osc[k].imag))}
 
 
-def _facts(
-    model: TrainModel,
-    forward: Solution,
-    feedback: Solution,
-    inverse: InverseResult,
-    v_des: float,
-    gain: float,
-    volts: float,
-    secs: dict[str, tuple[float, float, float, float]],
-) -> dict[str, Any]:
-    """Derived figures: closed forms, geometry, energy, the mass and gravity analysis."""
-    train = model.train
-    g = train.gravity_mps2
-    a_coef, b_coef = traction_coefficients(train)
-    davis_a = sum(v.davis_a_N for v in train.vehicles)
-    davis_b = sum(v.davis_b_Ns_per_m for v in train.vehicles)
-    davis_c = sum(v.davis_c_Ns2_per_m2 for v in train.vehicles)
-    grad = secs["incline"][2]
-    sin_t = grad / math.sqrt(1.0 + grad**2)
-    kappa = secs["curve"][3]
-    radius = 1.0 / kappa
+@dataclass(frozen=True)
+class _ForceBalance:
+    """The steady force balance of the paper's train: traction A V - B v against the Davis
+    resistance a + b v + c v^2 and gravity on the 1 in 60 gradient."""
 
+    a_coef: float  # traction per volt [N/V]
+    b_coef: float  # traction lost per m/s [N s/m]
+    davis: tuple[float, float, float]  # the train's a [N], b [N s/m], c [N s2/m2]
+    g: float  # gravity [m/s2]
+    grad: float  # the incline's gradient
+    sin_t: float  # sine of its angle
+
+    @classmethod
+    def of(cls, train: Train, secs: dict[str, tuple[float, float, float, float]]) -> _ForceBalance:
+        a_coef, b_coef = traction_coefficients(train)
+        davis = (
+            sum(v.davis_a_N for v in train.vehicles),
+            sum(v.davis_b_Ns_per_m for v in train.vehicles),
+            sum(v.davis_c_Ns2_per_m2 for v in train.vehicles),
+        )
+        grad = secs["incline"][2]
+        return cls(a_coef, b_coef, davis, train.gravity_mps2, grad, grad / math.sqrt(1.0 + grad**2))
+
+
+def _closed_forms(
+    train: Train, secs: dict[str, tuple[float, float, float, float]], v_des: float, gain: float, volts: float
+) -> dict[str, dict[str, Any]]:
+    """The steady state of every section in closed form: forward, feedback IS, exact inverse."""
     cf: dict[str, dict[str, Any]] = {"forward": {}, "feedback": {}, "inverse": {}}
     for name, (_, _, gr, ka) in secs.items():
         cf["forward"][name] = forward_steady(train, volts, gr, ka)
         cf["feedback"][name] = feedback_steady(train, gain, v_des, gr, ka)
         cf["inverse"][name] = inverse_steady(train, v_des, gr, ka)
+    return cf
 
-    # geometry: x where the carbody leaves the curve and at the finish, y likewise
+
+def _curve_geometry(
+    model: TrainModel, forward: Solution, secs: dict[str, tuple[float, float, float, float]]
+) -> dict[str, float]:
+    """x and y where the carbody leaves the curve and at the finish, and when it leaves."""
     geo = model.geometry
     curve_end = secs["curve"][1]
     x_end, y_end = (float(c[0]) for c in geo.xy_at(np.array([curve_end])))
-    t_exit = _crossing(forward.time_s, forward.position_m, curve_end)
     x_fin, y_fin = (float(c[-1]) for c in geo.xy_at(forward.position_m))
-    offsets = [b.offset_m for b in train.bodies]
-    lead = max(offsets) - offsets[model.ref]
+    offsets = [b.offset_m for b in model.train.bodies]
+    return {
+        "radius_m": 1.0 / secs["curve"][3],
+        "x_curve_end_m": x_end,
+        "y_curve_end_m": y_end,
+        "t_curve_exit_s": _crossing(forward.time_s, forward.position_m, curve_end),
+        "x_finish_m": x_fin,
+        "y_finish_m": y_fin,
+        "carbody_lead_m": max(offsets) - offsets[model.ref],
+    }
 
-    # the mass: which gravity mass M would give the paper's gradient speeds at 5.6 V
+
+def _stall_figures(train: Train, fb: _ForceBalance) -> dict[str, float]:
+    """The voltage at which the train moves off, and its creep below it."""
+    davis_a = fb.davis[0]
+    return {
+        "stall_voltage_flat_V": davis_a / fb.a_coef,
+        "stall_voltage_incline_V": (davis_a + train.mass_kg * fb.g * fb.sin_t) / fb.a_coef,
+        "breakaway_force_for_2V_N": fb.a_coef * PAPER["minimum_voltage_V"],
+        "creep_speed_at_half_stall_mps": _creep_speed(train, 0.5 * davis_a / fb.a_coef),
+    }
+
+
+def _gravity_mass_figures(
+    model: TrainModel, fb: _ForceBalance, v_des: float, gain: float, volts: float
+) -> dict[str, float]:
+    """Which gravity mass M the paper's gradient speeds, traction and IS voltages imply at
+    5.6 V, and what the hypothesis of a container counted twice would give."""
+    train = model.train
+    a_coef, b_coef, g, sin_t, grad = fb.a_coef, fb.b_coef, fb.g, fb.sin_t, fb.grad
+    davis_a, davis_b, davis_c = fb.davis
+
     def gravity_mass(v: float, sign: float) -> float:
         return sign * (a_coef * volts - b_coef * v - (davis_a + davis_b * v + davis_c * v * v)) / (g * sin_t)
 
     dv_dm = -(g * sin_t) / (b_coef + davis_b + 2 * davis_c * PAPER["forward_speed_incline_mps"])
-    m_up = gravity_mass(PAPER["forward_speed_incline_mps"], 1.0)
-    m_down = gravity_mass(PAPER["forward_speed_descent_mps"], -1.0)
     m_hyp = PAPER["loco_mass_quoted_kg"] + PAPER["wagon_mass_kg"] + 1.8  # container counted twice
     hyp_train = _heavy_train(
         train, train.reference_body, train.bodies[model.ref].mass_kg + m_hyp - train.mass_kg
@@ -342,67 +378,9 @@ def _facts(
     step = 0.5 * (PAPER["is_voltage_incline_V"] - PAPER["is_voltage_descent_V"])
     m_from_step_exact = step * a_coef / (g * sin_t)
     loop_factor = gain * a_coef / (gain * a_coef + b_coef + davis_b + 2 * davis_c * v_des)
-    m_from_step_feedback = m_from_step_exact / loop_factor
-
-    # journey times: simulated and as the closed form of section speeds
-    speeds = {m: {n: cf[m][n].speed_mps for n in secs} for m in ("forward", "feedback", "inverse")}
-    paper_speeds = {n: PAPER["forward_speed_flat_mps"] for n in secs}
-    paper_speeds |= {
-        "incline": PAPER["forward_speed_incline_mps"],
-        "descent": PAPER["forward_speed_descent_mps"],
-        "curve": PAPER["forward_curve_min_speed_mps"],
-    }
-    journey_cf = {m: _journey_estimate(model, s) for m, s in speeds.items()}
-    journey_paper_forward = _journey_estimate(model, paper_speeds)
-    journey_paper_is = _journey_estimate(model, {n: PAPER["is_speed_mps"] for n in secs})
-
-    # the curve: yaw lag of the carbody, and the body-frame surge component u = U cos(lag)
-    # it would show on a model without curving resistance (the lag alone, no energy loss).
-    # With C = 0 nothing longitudinal marks the curve entry, and CVODES's adaptive steps can
-    # step over the 0.05 m transition, the only place where the yaw moment of Eq. (10) is
-    # nonzero: restart the integrator every RESTART_S so no step can be longer.
-    sl = model.slices()
-    grid = np.arange(0.0, forward.journey_time_s + 2.0, RESTART_S)
-    free = simulate_voltage_history(
-        model,
-        grid,
-        np.full(len(grid) - 1, volts),
-        p=model.parameter_vector(**{"curving coefficient [m]": 0.0}),
-    )
-    # the same check on the run itself: its yaw against a restarted integration
-    check = simulate_voltage_history(model, grid, np.full(len(grid) - 1, volts))
-    n = min(len(check.time_s), len(forward.time_s))
-    yaw_check = float(np.abs(check.states[sl["psi"]][:, :n] - forward.states[sl["psi"]][:, :n]).max())
-    pos = free.positions_m
-    lag = geo.heading_at(pos[model.ref]) - free.states[sl["psi"]][model.ref]
-    in_curve = (pos[model.ref] > secs["curve"][0]) & (pos[model.ref] < secs["curve"][1])
-    lag_max = float(np.abs(lag[in_curve]).max())
-    surge = free.speed_mps * np.cos(lag)
-    weight = train.mass_kg * g
-
-    fb_peak = int(np.argmax(feedback.voltage_V))
-    err_fb = (feedback.speed_mps - feedback.reference_speed_mps)[feedback.time_s > 2.0]
-    ss = inverse.stats
-    stats_h = inverse.nlp.section_steady()
     return {
-        "closed_form": cf,
-        "a_coef": a_coef,
-        "b_coef": b_coef,
-        "davis": (davis_a, davis_b, davis_c),
-        "sin_theta": sin_t,
-        "radius_m": radius,
-        "x_curve_end_m": x_end,
-        "y_curve_end_m": y_end,
-        "t_curve_exit_s": t_exit,
-        "x_finish_m": x_fin,
-        "y_finish_m": y_fin,
-        "carbody_lead_m": lead,
-        "stall_voltage_flat_V": davis_a / a_coef,
-        "stall_voltage_incline_V": (davis_a + train.mass_kg * g * sin_t) / a_coef,
-        "breakaway_force_for_2V_N": a_coef * PAPER["minimum_voltage_V"],
-        "creep_speed_at_half_stall_mps": _creep_speed(train, 0.5 * davis_a / a_coef),
-        "gravity_mass_up_kg": m_up,
-        "gravity_mass_down_kg": m_down,
+        "gravity_mass_up_kg": gravity_mass(PAPER["forward_speed_incline_mps"], 1.0),
+        "gravity_mass_down_kg": gravity_mass(PAPER["forward_speed_descent_mps"], -1.0),
         "gravity_mass_rounding_kg": 0.005 / abs(dv_dm),
         "hypothesis_mass_kg": m_hyp,
         "hypothesis_speed_up_mps": forward_steady(hyp_train, volts, grad).speed_mps,
@@ -415,36 +393,128 @@ def _facts(
         "v_at_paper_traction_mps": v_at_226,
         "gravity_mass_from_traction_kg": m_from_226,
         "gravity_mass_from_is_step_exact_kg": m_from_step_exact,
-        "gravity_mass_from_is_step_feedback_kg": m_from_step_feedback,
-        "journey_closed_form_s": journey_cf,
-        "journey_paper_speeds_forward_s": journey_paper_forward,
-        "journey_paper_speeds_is_s": journey_paper_is,
-        "carbody_yaw_lag_max_rad": lag_max,
+        "gravity_mass_from_is_step_feedback_kg": m_from_step_exact / loop_factor,
+    }
+
+
+def _journey_figures(
+    model: TrainModel, cf: dict[str, dict[str, Any]], secs: dict[str, tuple[float, float, float, float]]
+) -> dict[str, Any]:
+    """Journey times as the closed form of section speeds: ours, and the paper's speeds."""
+    speeds = {m: {n: cf[m][n].speed_mps for n in secs} for m in ("forward", "feedback", "inverse")}
+    paper_speeds = {n: PAPER["forward_speed_flat_mps"] for n in secs}
+    paper_speeds |= {
+        "incline": PAPER["forward_speed_incline_mps"],
+        "descent": PAPER["forward_speed_descent_mps"],
+        "curve": PAPER["forward_curve_min_speed_mps"],
+    }
+    return {
+        "journey_closed_form_s": {m: _journey_estimate(model, s) for m, s in speeds.items()},
+        "journey_paper_speeds_forward_s": _journey_estimate(model, paper_speeds),
+        "journey_paper_speeds_is_s": _journey_estimate(model, {n: PAPER["is_speed_mps"] for n in secs}),
+    }
+
+
+def _curve_yaw_figures(
+    model: TrainModel,
+    forward: Solution,
+    secs: dict[str, tuple[float, float, float, float]],
+    volts: float,
+    flat_speed_mps: float,
+) -> dict[str, float]:
+    """The carbody's yaw lag in the curve, and the body-frame surge component u = U cos(lag)
+    it would show on a model without curving resistance (the lag alone, no energy loss).
+
+    With C = 0 nothing longitudinal marks the curve entry, and CVODES's adaptive steps can
+    step over the 0.05 m transition, the only place where the yaw moment of Eq. (10) is
+    nonzero: the integrator is restarted every RESTART_S so that no step can be longer. The
+    same restarted integration checks the forward run's own yaw.
+    """
+    sl = model.slices()
+    grid = np.arange(0.0, forward.journey_time_s + 2.0, RESTART_S)
+    free = simulate_voltage_history(
+        model,
+        grid,
+        np.full(len(grid) - 1, volts),
+        p=model.parameter_vector(**{"curving coefficient [m]": 0.0}),
+    )
+    check = simulate_voltage_history(model, grid, np.full(len(grid) - 1, volts))
+    n = min(len(check.time_s), len(forward.time_s))
+    yaw_check = float(np.abs(check.states[sl["psi"]][:, :n] - forward.states[sl["psi"]][:, :n]).max())
+    pos = free.positions_m
+    lag = model.geometry.heading_at(pos[model.ref]) - free.states[sl["psi"]][model.ref]
+    in_curve = (pos[model.ref] > secs["curve"][0]) & (pos[model.ref] < secs["curve"][1])
+    surge = free.speed_mps * np.cos(lag)
+    return {
+        "carbody_yaw_lag_max_rad": float(np.abs(lag[in_curve]).max()),
         "surge_component_min_mps": float(surge[in_curve].min()),
         "yaw_check_rad": yaw_check,
-        "surge_component_dip_mps": cf["forward"]["flat1"].speed_mps - float(surge[in_curve].min()),
-        "curving_specific": train.curving_coefficient_m * kappa,
-        "curving_force_N": weight * train.curving_coefficient_m * kappa,
+        "surge_component_dip_mps": flat_speed_mps - float(surge[in_curve].min()),
+    }
+
+
+def _feedback_figures(feedback: Solution) -> dict[str, float]:
+    """The feedback IS's peak voltage and its tracking error after the first 2 s."""
+    fb_peak = int(np.argmax(feedback.voltage_V))
+    err_fb = (feedback.speed_mps - feedback.reference_speed_mps)[feedback.time_s > 2.0]
+    return {
         "feedback_peak_voltage_V": float(feedback.voltage_V[fb_peak]),
         "feedback_peak_time_s": float(feedback.time_s[fb_peak]),
         "feedback_tracking_rms_mps": float(np.sqrt(np.mean(err_fb**2))),
         "feedback_tracking_max_mps": float(np.abs(err_fb).max()),
-        "first_order_gap_V": (b_coef + davis_b + 2 * davis_c * v_des)
-        / a_coef
-        * cf["inverse"]["flat1"].voltage_V
-        / gain,
-        "inverse_slope_V_per_mps": (b_coef + davis_b + 2 * davis_c * v_des) / a_coef,
-        "energy": {
-            "forward": _energy_split(forward),
-            "feedback": _energy_split(feedback),
-            "inverse": _energy_split(inverse.roundtrip),
-        },
-        "electro_mechanical_ratio": train.motors[0].back_emf_V_per_rad_per_s
-        * train.motors[0].gear_ratio
-        / (2.0 * len(train.motors[0].wheelsets) * train.motors[0].torque_Nm_per_A),
-        "nlp_steady": {s.section: s for s in stats_h if s is not None},
-        "ipopt": ss,
     }
+
+
+def _facts(
+    model: TrainModel,
+    forward: Solution,
+    feedback: Solution,
+    inverse: InverseResult,
+    v_des: float,
+    gain: float,
+    volts: float,
+    secs: dict[str, tuple[float, float, float, float]],
+) -> dict[str, Any]:
+    """Derived figures: closed forms, geometry, energy, the mass and gravity analysis."""
+    train = model.train
+    fb = _ForceBalance.of(train, secs)
+    cf = _closed_forms(train, secs, v_des, gain, volts)
+    kappa = secs["curve"][3]
+    motor = train.motors[0]
+    inverse_slope = (fb.b_coef + fb.davis[1] + 2 * fb.davis[2] * v_des) / fb.a_coef
+    return (
+        {
+            "closed_form": cf,
+            "a_coef": fb.a_coef,
+            "b_coef": fb.b_coef,
+            "davis": fb.davis,
+            "sin_theta": fb.sin_t,
+        }
+        | _curve_geometry(model, forward, secs)
+        | _stall_figures(train, fb)
+        | _gravity_mass_figures(model, fb, v_des, gain, volts)
+        | _journey_figures(model, cf, secs)
+        | _curve_yaw_figures(model, forward, secs, volts, cf["forward"]["flat1"].speed_mps)
+        | {
+            "curving_specific": train.curving_coefficient_m * kappa,
+            "curving_force_N": train.mass_kg * fb.g * train.curving_coefficient_m * kappa,
+        }
+        | _feedback_figures(feedback)
+        | {
+            "first_order_gap_V": inverse_slope * cf["inverse"]["flat1"].voltage_V / gain,
+            "inverse_slope_V_per_mps": inverse_slope,
+            "energy": {
+                "forward": _energy_split(forward),
+                "feedback": _energy_split(feedback),
+                "inverse": _energy_split(inverse.roundtrip),
+            },
+            "electro_mechanical_ratio": motor.back_emf_V_per_rad_per_s
+            * motor.gear_ratio
+            / (2.0 * len(motor.wheelsets) * motor.torque_Nm_per_A),
+            "nlp_steady": {s.section: s for s in inverse.nlp.section_steady() if s is not None},
+            "ipopt": inverse.stats,
+        }
+    )
 
 
 # ----------------------------------------------------------------------------- formatting
