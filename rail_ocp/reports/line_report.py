@@ -27,7 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -692,6 +692,198 @@ def _gain_study(model: TrainModel, gains: Sequence[float], main: LineRun) -> lis
 # --------------------------------------------------------------------------- figures
 
 
+@dataclass(frozen=True)
+class _PlotData:
+    """What the figures draw, against the chainage of the front of the train."""
+
+    sol: Solution
+    train: Train
+    km: np.ndarray  # chainage of the front [km]
+    at_upper: np.ndarray  # the voltage at its upper limit
+    lower_V: np.ndarray  # lower voltage limit (the back-EMF)
+    upper_V: np.ndarray  # upper voltage limit
+    s_line: np.ndarray  # chainages of the altitude profile [m]
+    altitude_m: np.ndarray
+    limit_pos_m: np.ndarray  # where each speed limit starts, and the line's end
+    limit_mps: np.ndarray  # the speed limits, the last repeated
+    s_dense: np.ndarray  # chainages of the effective limit [m]
+    effective_limit_mps: np.ndarray | None  # the limit over the train's length
+    brake_N: np.ndarray
+    coupler_N: np.ndarray | None  # coupler forces, one row per coupler
+    first_coupler: str | None
+    drawn_kWh: np.ndarray  # cumulative electrical energy
+    braked_kWh: np.ndarray  # cumulative energy dissipated by the brakes
+
+
+def _plot_data(run: LineRun) -> _PlotData:
+    sol, model, ref = run.solution, run.model, run.reference
+    train, route = model.train, model.route
+    front = sol.positions_m[train.front_index]
+    lo, comps = _limit_components(model, sol.speed_mps)
+    s_line = np.linspace(0.0, route.length_m, 6000)
+    s_dense = np.linspace(front.min(), front.max(), 6000)
+    brake = sol.brake_N if sol.brake_N is not None else np.zeros_like(sol.speed_mps)
+    cidx = [k for k, link in enumerate(train.links) if link.kind == "coupler"]
+    masses = np.array([b.mass_kg for b in train.bodies])
+    vs = train.sign_speed_mps
+    bp = brake * np.sum(
+        masses[:, None] / masses.sum() * np.tanh(sol.speeds_mps / vs) * sol.speeds_mps, axis=0
+    )
+    return _PlotData(
+        sol=sol,
+        train=train,
+        km=front / 1e3,
+        at_upper=sol.voltage_V >= comps["upper"] - _LIMIT_TOL_V,
+        lower_V=lo,
+        upper_V=comps["upper"],
+        s_line=s_line,
+        altitude_m=model.geometry.altitude_at(s_line),
+        limit_pos_m=np.array([p for p, _ in route.speed_limits_mps] + [route.length_m]),
+        limit_mps=np.array([lim for _, lim in route.speed_limits_mps] + [route.speed_limits_mps[-1][1]]),
+        s_dense=s_dense,
+        effective_limit_mps=ref.profile.effective_limit_at(s_dense) if ref.profile is not None else None,
+        brake_N=brake,
+        coupler_N=sol.outputs["link_forces_N"][cidx] if cidx else None,
+        first_coupler=train.links[cidx[0]].name if cidx else None,
+        drawn_kWh=_cumulative(sol.time_s, sol.outputs["power_W"].ravel()) / 3.6e6,
+        braked_kWh=_cumulative(sol.time_s, bp) / 3.6e6,
+    )
+
+
+def _shade(ax: Any, d: _PlotData) -> None:
+    """Orange where the traction is at its limit."""
+    ax.fill_between(d.km, 0, 1, where=d.at_upper, transform=ax.get_xaxis_transform(), color="tab:orange",
+                    alpha=0.13, lw=0, label="traction at its limit")  # fmt: skip
+
+
+def _altitude_panel(ax: Any, d: _PlotData) -> None:
+    alt = d.altitude_m
+    ax.plot(d.s_line / 1e3, alt, color="tab:brown", lw=1.0)
+    floor = alt.min() - 0.1 * np.ptp(alt)
+    ax.fill_between(d.s_line / 1e3, alt, floor, color="tab:brown", alpha=0.15)
+    ax.set_ylim(floor, alt.max() + 0.1 * np.ptp(alt))
+    ax.set_ylabel("Altitude [m]")
+    ax.grid(alpha=0.3)
+
+
+def _speed_panel(ax: Any, d: _PlotData) -> None:
+    _shade(ax, d)
+    ax.step(
+        d.limit_pos_m / 1e3, d.limit_mps * KMH, where="post", color="tab:red", lw=1.4, label="speed limit"
+    )
+    if d.effective_limit_mps is not None:
+        ax.plot(
+            d.s_dense / 1e3,
+            d.effective_limit_mps * KMH,
+            color="tab:red",
+            lw=0.9,
+            ls="--",
+            label="limit over the train's length",
+        )
+    ax.plot(
+        d.km, d.sol.reference_speed_mps * KMH, color="k", lw=1.0, ls=":", label="reference (90 % of limit)"
+    )
+    ax.plot(d.km, d.sol.speed_mps * KMH, color="tab:blue", lw=1.4, label="train (locomotive)")
+    ax.set_ylim(0, d.limit_mps.max() * KMH * 1.12)
+    ax.set_ylabel("Speed [km/h]")
+    ax.legend(loc="lower center", ncol=3, fontsize=8, framealpha=0.9)
+
+
+def _voltage_panel(ax: Any, d: _PlotData) -> None:
+    _shade(ax, d)
+    ax.plot(d.km, d.upper_V, color="tab:red", lw=0.9, ls="--", label="upper limit (power, current, 700 V)")
+    ax.plot(d.km, d.lower_V, color="0.4", lw=0.9, ls="--", label="lower limit: back-EMF (rectifier)")
+    ax.plot(d.km, d.sol.voltage_V, color="tab:blue", lw=1.1, label="DC-link voltage")
+    ax.set_ylim(0, d.train.voltage_max_V * 1.1)
+    ax.set_ylabel("Voltage [V]")
+    ax.legend(loc="lower center", ncol=2, fontsize=8, framealpha=0.9)
+
+
+def _tractive_panel(ax: Any, d: _PlotData) -> None:
+    _shade(ax, d)
+    traction = d.sol.tractive_force_N
+    ax.plot(d.km, traction / 1e3, color="tab:green", lw=1.1, label="tractive force at the rim")
+    ax.set_ylim(0, max(1.0, float(traction.max()) / 1e3 * 1.1))
+    ax.set_ylabel("Tractive force [kN]")
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+
+
+def _braking_panel(ax: Any, d: _PlotData) -> None:
+    limit_kN = d.train.brake_max_force_N / 1e3
+    ax.plot(d.km, d.brake_N / 1e3, color="tab:purple", lw=1.1, label="friction brake force (whole train)")
+    ax.axhline(limit_kN, color="tab:purple", ls="--", lw=0.9, label="brake limit")
+    ax.set_ylim(0, limit_kN * 1.12)
+    ax.set_ylabel("Brake force [kN]")
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+
+
+def _coupler_panel(ax: Any, d: _PlotData) -> None:
+    cf = d.coupler_N
+    if cf is None:
+        return
+    ax.fill_between(d.km, cf.min(axis=0) / 1e3, cf.max(axis=0) / 1e3, color="tab:gray", alpha=0.3, lw=0,
+                    label="range over all couplers")  # fmt: skip
+    ax.plot(d.km, cf.max(axis=0) / 1e3, color="tab:red", lw=0.8, label="max over the train (tension +)")
+    ax.plot(d.km, cf.min(axis=0) / 1e3, color="tab:blue", lw=0.8, label="min over the train (compression -)")
+    ax.plot(d.km, cf[0] / 1e3, color="k", lw=0.8, ls="--", label=f"first coupler ({d.first_coupler})")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylabel("Coupler force [kN]")
+    ax.legend(loc="upper center", ncol=2, fontsize=8, framealpha=0.9)
+
+
+def _current_panel(ax: Any, d: _PlotData) -> None:
+    _shade(ax, d)
+    per_motor = d.sol.currents_A.mean(axis=0)
+    ax.plot(d.km, per_motor, color="tab:blue", lw=1.1, label="current per motor (mean of the motors)")
+    if d.train.current_max_A is not None:
+        ax.axhline(d.train.current_max_A, color="tab:red", ls="--", lw=0.9, label="current limit")
+    ax.set_ylim(0, max(float(per_motor.max()), d.train.current_max_A or 0.0) * 1.12)
+    ax.set_ylabel("Current [A]")
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
+
+
+def _energy_panel(ax: Any, d: _PlotData) -> None:
+    ax.plot(d.km, d.drawn_kWh, color="tab:blue", lw=1.4, label="electrical energy drawn (DC link)")
+    ax.plot(
+        d.km, d.braked_kWh, color="tab:purple", lw=1.2, ls="--", label="dissipated in the friction brakes"
+    )
+    ax.set_ylabel("Cumulative energy [kWh]")
+    ax.set_ylim(0, max(d.drawn_kWh.max(), d.braked_kWh.max()) * 1.1)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+
+
+_Panel = Callable[[Any, _PlotData], None]
+
+#: The figures of one topic each: file name -> (panels below the altitude, title).
+_FIGURES: dict[str, tuple[tuple[_Panel, ...], str]] = {
+    "speed": ((_speed_panel,), "Speed against the limit and the reference"),
+    "voltage": ((_voltage_panel, _current_panel), "DC-link voltage and its limits, motor current"),
+    "tractive_force": ((_tractive_panel,), "Tractive force"),
+    "brake_force": ((_braking_panel,), "Friction brake force"),
+    "coupler_forces": ((_coupler_panel,), "Coupler forces"),
+    "energy": ((_energy_panel,), "Cumulative energy along the line"),
+}
+
+#: The overview's panels below the altitude, and their heights.
+_OVERVIEW: tuple[tuple[_Panel, float], ...] = (
+    (_speed_panel, 2),
+    (_voltage_panel, 2),
+    (_tractive_panel, 1.5),
+    (_braking_panel, 1.5),
+    (_coupler_panel, 2),
+    (_energy_panel, 1.5),
+)
+
+
+def _draw_below_altitude(axes: Any, d: _PlotData, draws: Sequence[_Panel], title: str, fontsize: int) -> None:
+    """The altitude profile in the first axes with the title, each panel in one of the others."""
+    _altitude_panel(axes[0], d)
+    axes[0].set_title(title, fontsize=fontsize)
+    for ax, draw in zip(axes[1:], draws, strict=True):
+        draw(ax, d)
+        ax.grid(alpha=0.3)
+
+
 def _figures(run: LineRun, out: Path) -> list[tuple[Any, Path]]:
     """Every figure, built in memory (saved with the other files at the end)."""
     import matplotlib
@@ -699,158 +891,29 @@ def _figures(run: LineRun, out: Path) -> list[tuple[Any, Path]]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sol, model, ref = run.solution, run.model, run.reference
-    train, route = model.train, model.route
-    front = sol.positions_m[train.front_index]
-    km = front / 1e3
-    kmh = 3.6
-    v = sol.speed_mps
-    lo, comps = _limit_components(model, v)
-    at_upper = sol.voltage_V >= comps["upper"] - _LIMIT_TOL_V
-    s_line = np.linspace(0.0, route.length_m, 6000)
-    alt = model.geometry.altitude_at(s_line)
-    lim_pos = np.array([p for p, _ in route.speed_limits_mps] + [route.length_m])
-    lim_val = np.array([lim for _, lim in route.speed_limits_mps] + [route.speed_limits_mps[-1][1]])
-    s_dense = np.linspace(front.min(), front.max(), 6000)
-    eff = ref.profile.effective_limit_at(s_dense) if ref.profile is not None else None
-    brake = sol.brake_N if sol.brake_N is not None else np.zeros_like(v)
-    cidx = [k for k, link in enumerate(train.links) if link.kind == "coupler"]
-    cf = sol.outputs["link_forces_N"][cidx] if cidx else None
-    e_drawn = _cumulative(sol.time_s, sol.outputs["power_W"].ravel()) / 3.6e6
-    masses = np.array([b.mass_kg for b in train.bodies])
-    vs = train.sign_speed_mps
-    bp = brake * np.sum(
-        masses[:, None] / masses.sum() * np.tanh(sol.speeds_mps / vs) * sol.speeds_mps, axis=0
-    )
-    e_brake = _cumulative(sol.time_s, bp) / 3.6e6
+    d = _plot_data(run)
+    route = run.model.route
     xlim = (0.0, route.length_m / 1e3)
     title = (
-        f"{route.name}: {train.name}, {masses.sum() / 1e3:,.0f} t, K = {sol.info['gain_V_per_mps']:g} V/(m/s)"
+        f"{route.name}: {d.train.name}, {np.array([b.mass_kg for b in d.train.bodies]).sum() / 1e3:,.0f} t, "
+        f"K = {d.sol.info['gain_V_per_mps']:g} V/(m/s)"
     )
-
-    def shade(ax: Any) -> None:
-        ax.fill_between(km, 0, 1, where=at_upper, transform=ax.get_xaxis_transform(), color="tab:orange",
-                        alpha=0.13, lw=0, label="traction at its limit")  # fmt: skip
-
-    def altitude(ax: Any) -> None:
-        ax.plot(s_line / 1e3, alt, color="tab:brown", lw=1.0)
-        floor = alt.min() - 0.1 * np.ptp(alt)
-        ax.fill_between(s_line / 1e3, alt, floor, color="tab:brown", alpha=0.15)
-        ax.set_ylim(floor, alt.max() + 0.1 * np.ptp(alt))
-        ax.set_ylabel("Altitude [m]")
-        ax.grid(alpha=0.3)
-
-    def speed(ax: Any) -> None:
-        shade(ax)
-        ax.step(lim_pos / 1e3, lim_val * kmh, where="post", color="tab:red", lw=1.4, label="speed limit")
-        if eff is not None:
-            ax.plot(
-                s_dense / 1e3,
-                eff * kmh,
-                color="tab:red",
-                lw=0.9,
-                ls="--",
-                label="limit over the train's length",
-            )
-        ax.plot(
-            km, sol.reference_speed_mps * kmh, color="k", lw=1.0, ls=":", label="reference (90 % of limit)"
-        )
-        ax.plot(km, v * kmh, color="tab:blue", lw=1.4, label="train (locomotive)")
-        ax.set_ylim(0, lim_val.max() * kmh * 1.12)
-        ax.set_ylabel("Speed [km/h]")
-        ax.legend(loc="lower center", ncol=3, fontsize=8, framealpha=0.9)
-
-    def voltage(ax: Any) -> None:
-        shade(ax)
-        ax.plot(
-            km, comps["upper"], color="tab:red", lw=0.9, ls="--", label="upper limit (power, current, 700 V)"
-        )
-        ax.plot(km, lo, color="0.4", lw=0.9, ls="--", label="lower limit: back-EMF (rectifier)")
-        ax.plot(km, sol.voltage_V, color="tab:blue", lw=1.1, label="DC-link voltage")
-        ax.set_ylim(0, train.voltage_max_V * 1.1)
-        ax.set_ylabel("Voltage [V]")
-        ax.legend(loc="lower center", ncol=2, fontsize=8, framealpha=0.9)
-
-    def tractive(ax: Any) -> None:
-        shade(ax)
-        ax.plot(km, sol.tractive_force_N / 1e3, color="tab:green", lw=1.1, label="tractive force at the rim")
-        ax.set_ylim(0, max(1.0, float(sol.tractive_force_N.max()) / 1e3 * 1.1))
-        ax.set_ylabel("Tractive force [kN]")
-        ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
-
-    def braking(ax: Any) -> None:
-        ax.plot(km, brake / 1e3, color="tab:purple", lw=1.1, label="friction brake force (whole train)")
-        ax.axhline(train.brake_max_force_N / 1e3, color="tab:purple", ls="--", lw=0.9, label="brake limit")
-        ax.set_ylim(0, train.brake_max_force_N / 1e3 * 1.12)
-        ax.set_ylabel("Brake force [kN]")
-        ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
-
-    def couplers(ax: Any) -> None:
-        if cf is None:
-            return
-        ax.fill_between(km, cf.min(axis=0) / 1e3, cf.max(axis=0) / 1e3, color="tab:gray", alpha=0.3, lw=0,
-                        label="range over all couplers")  # fmt: skip
-        ax.plot(km, cf.max(axis=0) / 1e3, color="tab:red", lw=0.8, label="max over the train (tension +)")
-        ax.plot(
-            km, cf.min(axis=0) / 1e3, color="tab:blue", lw=0.8, label="min over the train (compression -)"
-        )
-        ax.plot(
-            km, cf[0] / 1e3, color="k", lw=0.8, ls="--", label=f"first coupler ({train.links[cidx[0]].name})"
-        )
-        ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel("Coupler force [kN]")
-        ax.legend(loc="upper center", ncol=2, fontsize=8, framealpha=0.9)
-
-    def current(ax: Any) -> None:
-        shade(ax)
-        per_motor = sol.currents_A.mean(axis=0)
-        ax.plot(km, per_motor, color="tab:blue", lw=1.1, label="current per motor (mean of the motors)")
-        if train.current_max_A is not None:
-            ax.axhline(train.current_max_A, color="tab:red", ls="--", lw=0.9, label="current limit")
-        ax.set_ylim(0, max(float(per_motor.max()), train.current_max_A or 0.0) * 1.12)
-        ax.set_ylabel("Current [A]")
-        ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
-
-    def energy(ax: Any) -> None:
-        ax.plot(km, e_drawn, color="tab:blue", lw=1.4, label="electrical energy drawn (DC link)")
-        ax.plot(km, e_brake, color="tab:purple", lw=1.2, ls="--", label="dissipated in the friction brakes")
-        ax.set_ylabel("Cumulative energy [kWh]")
-        ax.set_ylim(0, max(e_drawn.max(), e_brake.max()) * 1.1)
-        ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
-
-    panels = {
-        "speed": ((speed,), "Speed against the limit and the reference"),
-        "voltage": ((voltage, current), "DC-link voltage and its limits, motor current"),
-        "tractive_force": ((tractive,), "Tractive force"),
-        "brake_force": ((braking,), "Friction brake force"),
-        "coupler_forces": ((couplers,), "Coupler forces"),
-        "energy": ((energy,), "Cumulative energy along the line"),
-    }
     figs: list[tuple[Any, Path]] = []
-    for name, (draws, label) in panels.items():
+    for name, (draws, label) in _FIGURES.items():
         ratios = [1, 3] + [2] * (len(draws) - 1)
         fig, axes = plt.subplots(
             len(ratios), 1, figsize=(11, 5.6 + 2.2 * (len(draws) - 1)), sharex=True,
             gridspec_kw={"height_ratios": ratios}, layout="constrained",
         )  # fmt: skip
-        altitude(axes[0])
-        axes[0].set_title(f"{label} — {title}", fontsize=10)
-        for ax, draw in zip(axes[1:], draws, strict=True):
-            draw(ax)
-            ax.grid(alpha=0.3)
+        _draw_below_altitude(axes, d, draws, f"{label} — {title}", 10)
         axes[-1].set_xlim(*xlim)
         axes[-1].set_xlabel("Chainage of the front of the train [km]")
         figs.append((fig, out / f"{name}.png"))
-
     fig, axes = plt.subplots(
-        7, 1, figsize=(11, 17), sharex=True, gridspec_kw={"height_ratios": [1, 2, 2, 1.5, 1.5, 2, 1.5]},
+        7, 1, figsize=(11, 17), sharex=True, gridspec_kw={"height_ratios": [1] + [h for _, h in _OVERVIEW]},
         layout="constrained",
     )  # fmt: skip
-    altitude(axes[0])
-    axes[0].set_title(title, fontsize=11)
-    for ax, draw in zip(axes[1:], (speed, voltage, tractive, braking, couplers, energy), strict=True):
-        draw(ax)
-        ax.grid(alpha=0.3)
+    _draw_below_altitude(axes, d, [draw for draw, _ in _OVERVIEW], title, 11)
     axes[-1].set_xlim(*xlim)
     axes[-1].set_xlabel("Chainage of the front of the train [km]")
     figs.append((fig, out / "overview.png"))
