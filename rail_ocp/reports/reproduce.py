@@ -587,7 +587,7 @@ def _decimals(x: float | None) -> int:
 
 
 @dataclass(frozen=True)
-class _Views:
+class _ReproductionData:
     """The steady states and solver figures the paper-reproduction report reads."""
 
     facts: dict[str, Any]
@@ -603,7 +603,7 @@ class _Views:
     kq: float  # critical gain with quasi-steady current [V/(m/s)]
 
     @classmethod
-    def of(cls, r: Reproduction) -> _Views:
+    def of(cls, r: Reproduction) -> _ReproductionData:
         f = r.facts
         return cls(
             facts=f,
@@ -620,10 +620,10 @@ class _Views:
         )
 
 
-def _forward_rows(r: Reproduction, w: _Views) -> list[_Row]:
+def _forward_rows(r: Reproduction, rd: _ReproductionData) -> list[_Row]:
     """The forward run at 5.6 V against the paper (§3, Figs. 4-6)."""
-    f, cf, fw, model = w.facts, w.cf, w.fw, r.model
-    c_m = w.train.curving_coefficient_m
+    f, cf, fw, model = rd.facts, rd.cf, rd.fw, r.model
+    c_m = rd.train.curving_coefficient_m
     return [
         _Row(
             "Speed settled on the flat (flat1) [m/s]",
@@ -706,9 +706,9 @@ def _forward_rows(r: Reproduction, w: _Views) -> list[_Row]:
     ]
 
 
-def _inverse_simulation_rows(r: Reproduction, w: _Views) -> list[_Row]:
+def _inverse_simulation_rows(r: Reproduction, rd: _ReproductionData) -> list[_Row]:
     """The feedback IS and the exact inverse against the paper (§3, Figs. 7-10)."""
-    f, cf, fb, ex = w.facts, w.cf, w.fb, w.ex
+    f, cf, fb, ex = rd.facts, rd.cf, rd.fb, rd.ex
     t_fw, t_fb, t_ex = r.forward.journey_time_s, r.feedback.journey_time_s, r.inverse.roundtrip.journey_time_s
     jcf = f["journey_closed_form_s"]
     return [
@@ -803,9 +803,9 @@ def _inverse_simulation_rows(r: Reproduction, w: _Views) -> list[_Row]:
     ]
 
 
-def _input_rows(r: Reproduction, w: _Views) -> list[_Row]:
+def _input_rows(r: Reproduction, rd: _ReproductionData) -> list[_Row]:
     """The inputs and limits the paper states (§2.4, §2.5)."""
-    f, cf, fb, train, model, v_des = w.facts, w.cf, w.fb, w.train, r.model, w.v_des
+    f, cf, fb, train, model, v_des = rd.facts, rd.cf, rd.fb, rd.train, r.model, rd.v_des
     return [
         _Row(
             "Minimum voltage to move the train [V]",
@@ -876,9 +876,9 @@ def _row_table(rows: list[_Row]) -> str:
     return _table(_ROW_HEADER, [row.cells() for row in rows], "lrrrrrl")
 
 
-def _steady_voltage_table(w: _Views) -> str:
+def _steady_voltage_table(rd: _ReproductionData) -> str:
     """Steady voltages at 0.45 m/s by section: exact inverse, feedback IS and paper."""
-    cf, ex, rt, fb = w.cf, w.ex, w.rt, w.fb
+    cf, ex, rt, fb = rd.cf, rd.ex, rd.rt, rd.fb
     flat, up, down = PAPER["is_voltage_flat_V"], PAPER["is_voltage_incline_V"], PAPER["is_voltage_descent_V"]
     paper_V = {"flat1": flat, "incline": up, "flat2": flat, "descent": down, "flat3": flat}
     inv_rows = []
@@ -910,9 +910,9 @@ def _steady_voltage_table(w: _Views) -> str:
     return _table(header, inv_rows)
 
 
-def _sweep_table(w: _Views, flat_sw: pd.DataFrame) -> str:
+def _sweep_table(rd: _ReproductionData, flat_sw: pd.DataFrame) -> str:
     """The gain sweep on flat1: feedback voltage and error against the closed form."""
-    train, v_des = w.train, w.v_des
+    train, v_des = rd.train, rd.v_des
     sweep_rows = []
     for _, row in flat_sw.iterrows():
         k = row["gain_V_per_mps"]
@@ -945,9 +945,9 @@ def _sweep_table(w: _Views, flat_sw: pd.DataFrame) -> str:
     return _table(header, sweep_rows)
 
 
-def _energy_table(w: _Views) -> str:
+def _energy_table(rd: _ReproductionData) -> str:
     """Electrical energy and where it goes, by run."""
-    e = w.facts["energy"]
+    e = rd.facts["energy"]
     energy_rows = [
         [
             m,
@@ -977,8 +977,8 @@ def _deviation_range(deviations: list[float]) -> str:
 
 def _reproduction_fields(r: Reproduction) -> dict[str, Any]:
     """Every field of the ``paper_reproduction.md`` template."""
-    w = _Views.of(r)
-    f, cf, fb, ex, st, train, kc, kq = w.facts, w.cf, w.fb, w.ex, w.st, w.train, w.kc, w.kq
+    rd = _ReproductionData.of(r)
+    f, cf, fb, ex, st, train, kc, kq = rd.facts, rd.cf, rd.fb, rd.ex, rd.st, rd.train, rd.kc, rd.kq
     t_fw, t_fb, t_ex = r.forward.journey_time_s, r.feedback.journey_time_s, r.inverse.roundtrip.journey_time_s
     flat_sw = r.sweep[r.sweep["section"] == "flat1"]
     s_inv = f["inverse_slope_V_per_mps"]
@@ -995,12 +995,12 @@ def _reproduction_fields(r: Reproduction) -> dict[str, Any]:
         "gravity_mass_from_is_step_feedback_kg",
     )
     tables = {
-        "forward_table": _row_table(_forward_rows(r, w)),
-        "inverse_simulation_table": _row_table(_inverse_simulation_rows(r, w)),
-        "inputs_table": _row_table(_input_rows(r, w)),
-        "steady_voltage_table": _steady_voltage_table(w),
-        "sweep_table": _sweep_table(w, flat_sw),
-        "energy_table": _energy_table(w),
+        "forward_table": _row_table(_forward_rows(r, rd)),
+        "inverse_simulation_table": _row_table(_inverse_simulation_rows(r, rd)),
+        "inputs_table": _row_table(_input_rows(r, rd)),
+        "steady_voltage_table": _steady_voltage_table(rd),
+        "sweep_table": _sweep_table(rd, flat_sw),
+        "energy_table": _energy_table(rd),
     }
     inputs = {
         "facts": f,
@@ -1060,7 +1060,7 @@ def _reproduction_md(r: Reproduction) -> str:
 
 
 @dataclass(frozen=True)
-class _MassRuns:
+class _MassData:
     """The runs with the locomotive's parts (4.0 kg) and as quoted (4.2 kg), and their
     steady states by section."""
 
@@ -1070,7 +1070,7 @@ class _MassRuns:
     v_des: float  # desired speed [m/s]
 
     @classmethod
-    def of(cls, r: Reproduction) -> _MassRuns:
+    def of(cls, r: Reproduction) -> _MassData:
         runs = {
             "parts": (r.model.train, r.forward, r.feedback, r.inverse),
             "quoted": (r.heavy["train"], r.heavy["forward"], r.heavy["feedback"], r.heavy["inverse"]),
@@ -1083,7 +1083,7 @@ class _MassRuns:
         return cls(runs, steady, _sections(r.model), v_des)
 
 
-def _mass_steady_table(w: _MassRuns, kind: str) -> str:
+def _mass_steady_table(rd: _MassData, kind: str) -> str:
     """Steady speed (``kind`` "forward") or voltage ("feedback", "inverse") by section, for
     both masses, in closed form and simulated."""
     gain, volts = PAPER["gain_V_per_mps"], PAPER["forward_voltage_V"]
@@ -1091,17 +1091,17 @@ def _mass_steady_table(w: _MassRuns, kind: str) -> str:
     paper_u = {"flat1": 5.6, "incline": 6.07, "flat2": 5.6, "descent": 5.12, "flat3": 5.6}
     rows = []
     for name in ("flat1", "incline", "flat2", "descent", "flat3"):
-        _, _, gr, _ = w.sections[name]
+        _, _, gr, _ = rd.sections[name]
         vals = []
         for key in ("parts", "quoted"):
-            tr = w.runs[key][0]
-            fw, fb, ex = w.steady[key]
+            tr = rd.runs[key][0]
+            fw, fb, ex = rd.steady[key]
             if kind == "forward":
                 vals += [forward_steady(tr, volts, gr).speed_mps, fw[name].speed_mps]
             elif kind == "feedback":
-                vals += [feedback_steady(tr, gain, w.v_des, gr).voltage_V, fb[name].voltage_V]
+                vals += [feedback_steady(tr, gain, rd.v_des, gr).voltage_V, fb[name].voltage_V]
             else:
-                vals += [inverse_steady(tr, w.v_des, gr).voltage_V, ex[name].voltage_V]
+                vals += [inverse_steady(tr, rd.v_des, gr).voltage_V, ex[name].voltage_V]
         paper = (paper_v if kind == "forward" else paper_u)[name]
         rows.append([name, _f(paper, 2), *(_f(v) for v in vals), _signed(vals[3] - vals[1])])
     unit = "m/s" if kind == "forward" else "V"
@@ -1111,9 +1111,9 @@ def _mass_steady_table(w: _MassRuns, kind: str) -> str:
     )  # fmt: skip
 
 
-def _mass_figures_table(w: _MassRuns) -> str:
+def _mass_figures_table(rd: _MassData) -> str:
     """Traction, curve speed, journey times and energies for both masses."""
-    runs, steady = w.runs, w.steady
+    runs, steady = rd.runs, rd.steady
     rows = []
     for label, get in (
         ("Incline traction, forward [N]", lambda k: steady[k][0]["incline"].tractive_force_N),
@@ -1131,25 +1131,25 @@ def _mass_figures_table(w: _MassRuns) -> str:
 
 
 def _mass_md(r: Reproduction) -> str:
-    w = _MassRuns.of(r)
+    rd = _MassData.of(r)
     train, heavy = r.model.train, r.heavy["train"]
-    volts, incline = PAPER["forward_voltage_V"], w.sections["incline"][2]
+    volts, incline = PAPER["forward_voltage_V"], rd.sections["incline"][2]
     return render_template(
         "mass_choice.md",
         {
             "train": train,
             "heavy": heavy,
             "heavy_carbody_kg": HEAVY_CARBODY_KG,
-            "forward_table": _mass_steady_table(w, "forward"),
-            "feedback_table": _mass_steady_table(w, "feedback"),
-            "inverse_table": _mass_steady_table(w, "inverse"),
-            "figures_table": _mass_figures_table(w),
+            "forward_table": _mass_steady_table(rd, "forward"),
+            "feedback_table": _mass_steady_table(rd, "feedback"),
+            "inverse_table": _mass_steady_table(rd, "inverse"),
+            "figures_table": _mass_figures_table(rd),
             "shift": forward_steady(train, volts, incline).speed_mps
             - forward_steady(heavy, volts, incline).speed_mps,
             "gap": forward_steady(train, volts, incline).speed_mps - 0.39,
             "gap_down": 0.51 - forward_steady(train, volts, -incline).speed_mps,
-            "incline_voltage_rise_V": inverse_steady(heavy, w.v_des, incline).voltage_V
-            - inverse_steady(train, w.v_des, incline).voltage_V,
+            "incline_voltage_rise_V": inverse_steady(heavy, rd.v_des, incline).voltage_V
+            - inverse_steady(train, rd.v_des, incline).voltage_V,
         },
     )
 
