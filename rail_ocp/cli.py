@@ -2,21 +2,48 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
+import math
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
 from rail_ocp.errors import RailOcpError, SettingsError
 
+RUN_OUT = Path("out")
+"""Where the run commands write by default: ``out/`` is in ``.gitignore``, so running them in a
+checkout leaves ``git status`` clean; ``results/`` holds only what ``railocp reproduce`` writes."""
+
+
+def _one_line(exc: BaseException) -> None:
+    """Print an error a user caused as one line on stderr and exit with code 1."""
+    err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+    raise typer.Exit(1) from None
+
+
+class _Group(typer.core.TyperGroup):
+    """The command group: errors raised while a command's options are parsed (the range
+    checks of :func:`_number`) end in one line and exit code 1, as the commands' own do."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (RailOcpError, OSError) as exc:
+            _one_line(exc)
+
+
 app = typer.Typer(
+    cls=_Group,
     help="Drive a train over a route: forward simulation, feedback inverse simulation and the exact inverse.",
     no_args_is_help=True,
     add_completion=False,
@@ -25,43 +52,110 @@ app = typer.Typer(
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
+
+def _h(text: str) -> str:
+    """Help text with its brackets escaped, so that rich markup keeps units such as [m/s]."""
+    return escape(text)
+
+
+def _checked(*names: str, help: str, limits: tuple[Any, ...]) -> Any:
+    """A numeric option with escaped help, range-checked by :func:`_number` (``limits`` = ``(lo, hi[, above])``)."""
+    lo, hi, *above = limits
+    return typer.Option(*names, help=_h(help), callback=_number(lo, hi, above=bool(above and above[0])))
+
+
+def _number(
+    lo: float | None = None, hi: float | None = None, *, above: bool = False
+) -> Callable[[typer.CallbackParam, Any], Any]:
+    """A typer callback that refuses a non-finite number or one outside ``[lo, hi]``
+    (``(lo, hi]`` when ``above``), naming the option."""
+    low = "" if lo is None else (f"> {lo:g}" if above else f">= {lo:g}")
+    high = "" if hi is None else f"<= {hi:g}"
+    expected = " and ".join(t for t in (low, high) if t)
+
+    def check(param: typer.CallbackParam, value: Any) -> Any:
+        if value is None:
+            return value
+        ok = math.isfinite(value)
+        ok = ok and (lo is None or (value > lo if above else value >= lo)) and (hi is None or value <= hi)
+        if not ok:
+            raise SettingsError(
+                f"{param.opts[0]} {value:g}: expected a finite number" + (f" {expected}" if expected else "")
+            )
+        return value
+
+    return check
+
+
 RouteOpt = Annotated[
     str,
     typer.Option(
         "--route",
         "-r",
-        help="Route name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file.",
+        help=_h("Route name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file."),
     ),
 ]
-TrainOpt = Annotated[str, typer.Option("--train", "-t", help="Train name or path to a TOML file.")]
-OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Directory for the CSV, JSON and PNG files.")]
-PlotOpt = Annotated[bool, typer.Option("--plot/--no-plot", help="Also write PNG figures.")]
-QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
+TrainOpt = Annotated[str, typer.Option("--train", "-t", help=_h("Train name or path to a TOML file."))]
+OutOpt = Annotated[
+    Path,
+    typer.Option(
+        "--out",
+        "-o",
+        help=_h("Directory for the CSV, JSON and PNG files (made if missing; out/ is git-ignored)."),
+    ),
+]
+PlotOpt = Annotated[bool, typer.Option("--plot/--no-plot", help=_h("Also write PNG figures."))]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help=_h("Print nothing but errors."))]
 CompileOpt = Annotated[
     bool | None,
     typer.Option(
         "--compile/--no-compile",
-        help="Integrate the model as compiled C code (cached on disk; needs a C compiler, CC); "
-        "--compile waits for the compiler. Default: on real lines, from the cache, the first "
-        "run compiling in the background (RAIL_OCP_COMPILE=wait|off changes that).",
+        help=_h(
+            "Integrate the model as compiled C code (cached on disk; needs a C compiler, CC); "
+            "--compile waits for the compiler. Default: on real lines, from the cache, the first "
+            "run compiling in the background (RAIL_OCP_COMPILE=wait|off changes that)."
+        ),
     ),
 ]
 DtOpt = Annotated[
     float | None,
-    typer.Option("--dt", help="Output interval [s]; default 0.01 s (G-scale), 1 s (full-scale lines)."),
+    _checked(
+        "--dt",
+        help="Output interval [s]; default 0.01 s (G-scale), 1 s (full-scale lines).",
+        limits=(0, 60, True),
+    ),
 ]
-GainOpt = Annotated[float, typer.Option("--gain", "-K", help="Feedback gain K [V/(m/s)], Eq. (17).")]
+GainOpt = Annotated[
+    float,
+    _checked("--gain", "-K", help="Feedback gain K [V/(m/s)], Eq. (17).", limits=(0, 1e7, True)),
+]
 SigmaOpt = Annotated[
-    float, typer.Option("--sigma", help="Rate sigma of the exponential reference, Eq. (18) [1/s].")
+    float,
+    _checked(
+        "--sigma", help="Rate sigma of the exponential reference, Eq. (18) [1/s].", limits=(0, 1e3, True)
+    ),
 ]
 VdesOpt = Annotated[
-    float | None, typer.Option("--v-des", help="Desired speed [m/s]; default 0.9 x the speed restriction.")
+    float | None,
+    _checked(
+        "--v-des", help="Desired speed [m/s]; default 0.9 x the speed restriction.", limits=(0, 200, True)
+    ),
 ]
 ProfileOpt = Annotated[
-    str, typer.Option("--profile", help="Reference profile: exponential, step or ramp (Fig. 3).")
+    str,
+    typer.Option(
+        "--profile",
+        help=_h(
+            "Reference profile: auto (speed_limits on a route with several speed limits, "
+            "exponential otherwise), exponential (Eq. 18), step, ramp (Fig. 3) or speed_limits."
+        ),
+    ),
 ]
 TrackingOpt = Annotated[
-    str, typer.Option("--tracking", help="Follow the speed (Eq. 17) or the distance-time profile.")
+    str,
+    typer.Option(
+        "--tracking", help=_h("Follow the speed (Eq. 17) or the distance-time profile: speed or distance.")
+    ),
 ]
 
 
@@ -73,8 +167,7 @@ def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return func(*args, **kwargs)
         except (RailOcpError, OSError) as exc:
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
-            raise typer.Exit(1) from None
+            _one_line(exc)
 
     return wrapper
 
@@ -100,7 +193,112 @@ def _setup_logging(quiet: bool) -> None:
     handler = _StderrHandler()
     handler.setFormatter(logging.Formatter("%(message)s"))
     log.addHandler(handler)
+    log.propagate = False  # a root handler (basicConfig, a host application) would print each line twice
     log.setLevel(logging.WARNING if quiet else logging.INFO)
+
+
+_GiB = 1024**3
+_BYTES_PER_NLP_VARIABLE = 4096
+"""Peak memory per NLP variable: 428 MB resident for the 81,630 variables of the test route's
+inverse (Jacobian, Hessian and MUMPS's factors), rounded up."""
+
+
+def _machine_memory_B() -> int:
+    """Physical memory of the machine, from ``os.sysconf``."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def _journey_estimate_s(model: Any, v_des: float | None = None) -> float:
+    """The journey time at 90 % of each speed limit (or ``v_des`` where lower), from the route alone."""
+    route = model.route
+    limits = list(route.speed_limits_mps)
+    ends = [pos for pos, _ in limits[1:]] + [route.length_m]
+    total = 0.0
+    for (start, limit), end in zip(limits, ends, strict=True):
+        speed = 0.9 * limit if v_des is None else min(v_des, limit)
+        total += max(0.0, min(end, route.length_m) - max(start, 0.0)) / speed
+    return total
+
+
+def _check_size(
+    model: Any,
+    dt: float | None,
+    v_des: float | None = None,
+    nlp: tuple[float | None, int | None, float | None] | None = None,
+) -> None:
+    """Refuse a problem larger than the machine before it is allocated.
+
+    The output holds one sample per ``dt`` of the estimated journey (states, outputs and the
+    table, 8 bytes a number); the NLP (``nlp = (interval, degree, window)``) one variable per
+    state, collocation point and interval of its horizon: the window, or the journey where
+    it is one NLP. Either larger than half the machine's memory is an error naming both sizes.
+    """
+    from rail_ocp.simulate.integrate import IntegratorSettings, full_scale, resolved
+
+    journey = _journey_estimate_s(model, v_des)
+    dt_s = resolved(IntegratorSettings(dt_s=dt), model).dt_s
+    nb, nm, nl = model.nb, model.nm, len(model.train.links)
+    per_sample = 8 * 3 * (model.nx + 5 * nb + nm + nl + 16)
+    needs = [(f"--dt {dt_s:g}", "the output", max(journey, 20.0) / dt_s * per_sample)]
+    if nlp is not None:
+        interval, degree, window = nlp
+        short = not full_scale(model)
+        h = interval if interval is not None else (0.05 if short else 1.0)
+        d = degree if degree is not None else (3 if short else 2)
+        horizon = window if window is not None else (journey if short else 50.0)
+        variables = min(horizon, journey) / h * (d + 1) * (model.nx + 1)
+        needs.append((f"--interval {h:g}", "the NLP", variables * _BYTES_PER_NLP_VARIABLE))
+    have = _machine_memory_B()
+    for option, what, need in needs:
+        if need > 0.5 * have:
+            raise SettingsError(
+                f"{option} would need {need / _GiB:.3g} GiB for {what} (a journey of about "
+                f"{journey:.0f} s); this machine has {have / _GiB:.0f} GiB"
+            )
+
+
+@contextlib.contextmanager
+def _progress(quiet: bool) -> Iterator[None]:
+    """Render the library's progress reports as rich bars on stderr: count, elapsed time, ETA."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from rail_ocp.io import progress
+
+    if quiet:
+        yield
+        return
+    bars = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=True,
+    )
+    tasks: dict[str, Any] = {}
+
+    def sink(done: float, total: float, label: str) -> None:
+        if not tasks:
+            bars.start()  # only once there is something to show: a run that fails early prints one line
+        if label not in tasks:
+            tasks[label] = bars.add_task(label, total=total)
+        bars.update(tasks[label], completed=done, total=total)
+
+    try:
+        with progress.reporting(sink):
+            yield
+    finally:
+        if tasks:
+            bars.stop()
 
 
 def _reference(sigma: float, v_des: float | None, profile: str, tracking: str) -> Any:
@@ -110,13 +308,15 @@ def _reference(sigma: float, v_des: float | None, profile: str, tracking: str) -
 
 
 WagonsOpt = Annotated[
-    int | None, typer.Option("--wagons", help="Number of wagons (default: as in the train file).")
+    int | None,
+    _checked("--wagons", help="Number of wagons, 0-300 (default: as in the train file).", limits=(0, 300)),
 ]
 LoadOpt = Annotated[
-    str | None, typer.Option("--load", help="Wagon load: loaded or empty (train files with [loads]).")
+    str | None, typer.Option("--load", help=_h("Wagon load: loaded or empty (train files with [loads])."))
 ]
 FidelityOpt = Annotated[
-    str, typer.Option("--fidelity", help="multibody (every body), vehicle (one body per vehicle) or point.")
+    str,
+    typer.Option("--fidelity", help=_h("multibody (every body), vehicle (one body per vehicle) or point.")),
 ]
 
 
@@ -135,9 +335,12 @@ def _model(
 
 
 def _print_summary(summary: dict[str, Any], title: str) -> None:
-    table = Table(title=title)
+    if summary.get("segments"):
+        _print_line_summary(summary, title)
+        return
+    table = Table(title=escape(title))
     for col in ("section", "steady speed [m/s]", "steady voltage [V]", "steady tractive force [N]"):
-        table.add_column(col, justify="right")
+        table.add_column(escape(col), justify="right")
     for row in summary["sections"]:
         cells = [row.get(k) for k in ("steady_speed_mps", "steady_voltage_V", "steady_tractive_force_N")]
         table.add_row(row["section"], *("-" if c is None else f"{c:.4f}" for c in cells))
@@ -150,10 +353,37 @@ def _print_summary(summary: dict[str, Any], title: str) -> None:
     console.print(", ".join(facts))
 
 
+def _print_line_summary(summary: dict[str, Any], title: str) -> None:
+    """A real line's summary in the units of the railway: per speed-limit segment, km/h, kN, kWh."""
+    table = Table(title=escape(title))
+    cols = ("km", "limit [km/h]", "mean [km/h]", "max [km/h]", "time [s]", "energy [kWh]",
+            "max traction [kN]", "max brake [kN]")  # fmt: skip
+    for col in cols:
+        table.add_column(escape(col), justify="right")
+    for seg in summary["segments"]:
+        cells = [f"{seg['start_km']:.2f}-{seg['end_km']:.2f}", f"{seg['speed_limit_kmh']:.0f}",
+                 f"{seg['mean_speed_kmh']:.1f}", f"{seg['max_speed_kmh']:.1f}", f"{seg['time_s']:.0f}",
+                 f"{seg['energy_kWh']:.1f}", f"{seg['max_tractive_force_kN']:.0f}",
+                 "-" if seg["max_brake_force_kN"] is None else f"{seg['max_brake_force_kN']:.0f}"]  # fmt: skip
+        table.add_row(*cells)
+    console.print(table)
+    minutes, seconds = divmod(summary["journey_time_s"], 60.0)
+    energy = summary["energy_J"]
+    facts = [
+        f"journey time {minutes:.0f} min {seconds:.0f} s",
+        f"energy {energy / 3.6e6:.1f} kWh ({energy / 1e6:.0f} MJ)",
+        f"top speed {summary['max_speed_mps'] * 3.6:.1f} km/h",
+    ]
+    if summary.get("max_coupler_force_N") is not None:
+        facts.append(f"max coupler force {summary['max_coupler_force_N'] / 1e3:.0f} kN")
+    console.print(", ".join(facts))
+
+
 def _write(
-    sol: Any, out: Path, name: str, plot: bool, quiet: bool, extra: dict[str, Any] | None = None
+    sol: Any, rs: Any, name: str, plot: bool, quiet: bool, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
-    from rail_ocp.io.files import write_csv, write_json
+    """Put a solution's table, figures and summary into the result set ``rs``; print the summary."""
+    from rail_ocp.io.files import write_csv
     from rail_ocp.reports.export import solution_frame, summary
 
     frame = solution_frame(sol)
@@ -162,20 +392,34 @@ def _write(
         for row in summ["sections"]:
             for key in ("steady_speed_mps", "steady_voltage_V", "steady_tractive_force_N"):
                 row.pop(key, None)
-    figures = []
     if plot:
         from rail_ocp.reports.plots import plot_solution
 
-        figures = plot_solution(sol, out, name)
-    write_csv(frame, out / f"{name}.csv")
-    write_json(summ, out / f"{name}_summary.json")
+        plot_solution(sol, rs.staging, name)
+    write_csv(frame, rs.path(f"{name}.csv"))
+    rs.summary = summ
     if not quiet:
         _print_summary(summ, f"{name}: {summ['route']} / {summ['train']}")
-        console.print(
-            f"wrote {out / f'{name}.csv'}, {out / f'{name}_summary.json'}"
-            + (f" and {len(figures)} figures" if figures else "")
-        )
     return summ
+
+
+def _wrote(rs: Any, quiet: bool) -> None:
+    """Say where a committed result set is."""
+    if not quiet:
+        console.print(
+            f"wrote {len(rs.written)} files into {rs.out}: " + ", ".join(p.name for p in rs.written)
+        )
+
+
+@contextlib.contextmanager
+def _results(out: Path, summary_name: str, quiet: bool) -> Iterator[Any]:
+    """The result set of a command (``--out`` checked writable first) with progress bars on."""
+    from rail_ocp.io.results import ResultSet
+
+    rs = ResultSet(out, summary_name)
+    with rs, _progress(quiet):
+        yield rs
+    _wrote(rs, quiet)
 
 
 @app.command()
@@ -186,8 +430,11 @@ def forward(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
-    voltage: Annotated[float, typer.Option("--voltage", "-V", help="Constant track voltage [V].")] = 5.6,
-    out: OutOpt = Path("results"),
+    voltage: Annotated[
+        float,
+        _checked("--voltage", "-V", help="Constant track voltage [V].", limits=(-1e6, 1e6)),
+    ] = 5.6,
+    out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     compile: CompileOpt = None,
     plot: PlotOpt = False,
@@ -197,13 +444,14 @@ def forward(
     from rail_ocp.simulate.integrate import IntegratorSettings, simulate_forward
 
     _setup_logging(quiet)
-    model = _model(route, train, wagons, load, fidelity)
-    _check_out(out)
-    lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
-    if not lo <= voltage <= hi:
-        raise SettingsError(f"--voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
-    sol = simulate_forward(model, voltage, settings=IntegratorSettings(dt_s=dt, compile=compile))
-    _write(sol, out, "forward", plot, quiet)
+    with _results(out, "forward_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
+        if not lo <= voltage <= hi:
+            raise SettingsError(f"--voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
+        _check_size(model, dt)
+        sol = simulate_forward(model, voltage, settings=IntegratorSettings(dt_s=dt, compile=compile))
+        _write(sol, rs, "forward", plot, quiet)
 
 
 @app.command()
@@ -220,9 +468,9 @@ def feedback(
     profile: ProfileOpt = "auto",
     tracking: TrackingOpt = "speed",
     clip: Annotated[
-        bool, typer.Option("--clip/--no-clip", help="Apply the controller's voltage limits.")
+        bool, typer.Option("--clip/--no-clip", help=_h("Apply the controller's voltage limits."))
     ] = True,
-    out: OutOpt = Path("results"),
+    out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     compile: CompileOpt = None,
     plot: PlotOpt = False,
@@ -235,11 +483,12 @@ def feedback(
     fb = FeedbackSettings(
         gain_V_per_mps=gain, clip=clip, reference=_reference(sigma, v_des, profile, tracking)
     )
-    _check_out(out)
-    model = _model(route, train, wagons, load, fidelity)
-    sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
-    extra = _loop_checks(model, sol, gain)
-    _write(sol, out, "feedback", plot, quiet, extra)
+    with _results(out, "feedback_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        _check_size(model, dt, v_des)
+        sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
+        extra = _loop_checks(model, sol, gain)
+        _write(sol, rs, "feedback", plot, quiet, extra)
 
 
 def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
@@ -273,50 +522,64 @@ def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
     return extra
 
 
-def _check_out(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise SettingsError(f"--out {out} exists and is not a directory")
-
-
 IntervalOpt = Annotated[
     float | None,
-    typer.Option(
-        "--interval", help="Collocation interval h [s]; default 0.05 s (G-scale), 1 s (full scale)."
+    _checked(
+        "--interval",
+        help="Collocation interval h [s]; default 0.05 s (G-scale), 1 s (full scale).",
+        limits=(0, 60, True),
     ),
 ]
 WindowOpt = Annotated[
     float | None,
-    typer.Option(
+    _checked(
         "--window",
-        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes; on full-scale lines 50 s, 12 s for a train of more than 50 states such as 40 wagons, 20 s for a multibody train).",
+        help="Solve in overlapping windows of this length [s] (default: one NLP on short routes; on "
+        "full-scale lines 50 s, 12 s for a train of more than 50 states such as 40 wagons, 20 s for "
+        "a multibody train).",
+        limits=(0, 7200, True),
     ),
 ]
 ParallelOpt = Annotated[
     bool | None,
     typer.Option(
         "--parallel/--serial",
-        help="Share the windows between two processes (default: on a full-scale line, for a train of more than 50 states such as 40 wagons, and for a multibody train).",
+        help=_h(
+            "Share the windows between two processes (default: on a full-scale line, for a train of "
+            "more than 50 states such as 40 wagons, and for a multibody train)."
+        ),
     ),
 ]
 DegreeOpt = Annotated[
     int | None,
-    typer.Option(
-        "--degree", help="Radau collocation points per interval (default: 3; 2 on lines of 1 km or more)."
+    _checked(
+        "--degree",
+        help="Radau collocation points per interval, 1-9 (default: 3; 2 on lines of 1 km or more).",
+        limits=(1, 9),
     ),
 ]
 VoltProfileOpt = Annotated[
-    str, typer.Option("--voltage-profile", help="piecewise_constant or continuous voltage in the NLP.")
+    str, typer.Option("--voltage-profile", help=_h("piecewise_constant or continuous voltage in the NLP."))
 ]
-RegOpt = Annotated[float, typer.Option("--regularisation", help="Weight of the voltage-change penalty.")]
-LinsolOpt = Annotated[str, typer.Option("--linear-solver", help="Ipopt linear solver.")]
+RegOpt = Annotated[
+    float,
+    _checked("--regularisation", help="Weight of the voltage-change penalty.", limits=(0, 1e6)),
+]
+LinsolOpt = Annotated[str, typer.Option("--linear-solver", help=_h("Ipopt linear solver."))]
 TolOpt = Annotated[
     float | None,
-    typer.Option("--tol", help="Ipopt tolerance (default: 1e-8; 1e-5 on lines of 1 km or more)."),
+    _checked(
+        "--tol",
+        help="Ipopt tolerance, 1e-12 to 1 (default: 1e-8; 1e-5 on lines of 1 km or more).",
+        limits=(1e-12, 1),
+    ),
 ]
 IterOpt = Annotated[
     int | None,
-    typer.Option(
-        "--max-iter", help="Ipopt iteration cap per window (default: 100; 500 on lines of 1 km or more)."
+    _checked(
+        "--max-iter",
+        help="Ipopt iteration cap per window (default: 100; 500 on lines of 1 km or more).",
+        limits=(1, 1e6),
     ),
 ]
 
@@ -353,7 +616,7 @@ def inverse(
     linear_solver: LinsolOpt = "mumps",
     tol: TolOpt = None,
     max_iter: IterOpt = None,
-    out: OutOpt = Path("results"),
+    out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     compile: CompileOpt = None,
     plot: PlotOpt = False,
@@ -364,19 +627,20 @@ def inverse(
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
-    _check_out(out)
     col, ipopt = _nlp_settings(
         interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window, parallel
     )
-    model = _model(route, train, wagons, load, fidelity)
-    result = solve_inverse(
-        model,
-        _reference(sigma, v_des, profile, tracking),
-        col,
-        ipopt,
-        output=IntegratorSettings(dt_s=dt, compile=compile),
-    )
-    _write(result.roundtrip, out, "inverse", plot, quiet)
+    with _results(out, "inverse_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        _check_size(model, dt, v_des, (interval, degree, window))
+        result = solve_inverse(
+            model,
+            _reference(sigma, v_des, profile, tracking),
+            col,
+            ipopt,
+            output=IntegratorSettings(dt_s=dt, compile=compile),
+        )
+        _write(result.roundtrip, rs, "inverse", plot, quiet)
     if not quiet:
         s = result.stats
         console.print(
@@ -407,46 +671,38 @@ def compare(
     linear_solver: LinsolOpt = "mumps",
     tol: TolOpt = None,
     max_iter: IterOpt = None,
-    out: OutOpt = Path("results"),
+    out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     compile: CompileOpt = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback IS and the exact inverse on one scenario, side by side."""
-    from rail_ocp.io.files import write_csv, write_json
+    from rail_ocp.io.files import write_csv
     from rail_ocp.ocp.compare import compare as run_compare
     from rail_ocp.ocp.compare import compare_frame
     from rail_ocp.simulate.integrate import FeedbackSettings, IntegratorSettings
 
     _setup_logging(quiet)
-    _check_out(out)
     col, ipopt = _nlp_settings(
         interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window, parallel
     )
     fb = FeedbackSettings(gain_V_per_mps=gain, reference=_reference(sigma, v_des, "auto", "speed"))
-    cmp = run_compare(
-        _model(route, train, wagons, load, fidelity),
-        fb,
-        col,
-        ipopt,
-        IntegratorSettings(dt_s=dt, compile=compile),
-    )
-    frame = compare_frame(cmp)
-    if plot:
-        from rail_ocp.reports.plots import plot_overlay
+    with _results(out, "compare_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        _check_size(model, dt, v_des, (interval, degree, window))
+        cmp = run_compare(model, fb, col, ipopt, IntegratorSettings(dt_s=dt, compile=compile))
+        frame = compare_frame(cmp)
+        if plot:
+            from rail_ocp.reports.plots import plot_overlay
 
-        plot_overlay(
-            [cmp.feedback, cmp.inverse.roundtrip],
-            out,
-            "compare",
-            [f"feedback IS, K = {gain:g}", "exact inverse"],
-        )
-    write_csv(frame, out / "compare.csv")
-    write_json(cmp.summary, out / "compare_summary.json")
+            labels = [f"feedback IS, K = {gain:g}", "exact inverse"]
+            plot_overlay([cmp.feedback, cmp.inverse.roundtrip], rs.staging, "compare", labels)
+        write_csv(frame, rs.path("compare.csv"))
+        rs.summary = cmp.summary
     if quiet:
         return
-    table = Table(title=f"feedback IS (K = {gain:g}) vs exact inverse: {cmp.summary['route']}")
+    table = Table(title=escape(f"feedback IS (K = {gain:g}) vs exact inverse: {cmp.summary['route']}"))
     cols = (
         "section",
         "V feedback [V]",
@@ -457,7 +713,7 @@ def compare(
         "v inverse [m/s]",
     )
     for c in cols:
-        table.add_column(c, justify="right")
+        table.add_column(escape(c), justify="right")
     keys = ("feedback_voltage_V", "inverse_voltage_V", "voltage_difference_V", "paper_voltage_V",
             "feedback_speed_mps", "inverse_speed_mps")  # fmt: skip
     for row in cmp.sections:
@@ -483,45 +739,45 @@ def sweep_gain(
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
     gains: Annotated[
-        str, typer.Option("--gains", help="Comma-separated gains K [V/(m/s)].")
+        str, typer.Option("--gains", help=_h("Comma-separated gains K [V/(m/s)]."))
     ] = "50,100,200,500,1000,2000,5000",
     sigma: SigmaOpt = 8.0,
     v_des: VdesOpt = None,
-    out: OutOpt = Path("results"),
+    out: OutOpt = RUN_OUT,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback IS converging to the exact inverse as the gain grows (error ~ 1/K)."""
-    from rail_ocp.io.files import write_csv, write_json
+    from rail_ocp.io.files import write_csv
     from rail_ocp.ocp.compare import sweep_gain as run_sweep
 
     _setup_logging(quiet)
-    _check_out(out)
     try:
         values = [float(g) for g in gains.split(",") if g.strip()]
     except ValueError:
         raise SettingsError(f"--gains must be comma-separated numbers, got {gains!r}") from None
-    if not values or any(not (g > 0) for g in values):
-        raise SettingsError(f"--gains must be positive numbers, got {gains!r}")
-    frame, summ = run_sweep(
-        _model(route, train, wagons, load, fidelity),
-        sorted(values),
-        _reference(sigma, v_des, "auto", "speed"),
-    )
-    if plot:
-        from rail_ocp.reports.plots import plot_sweep
+    if not values or any(not (0 < g <= 1e7) for g in values):  # NaN and inf fail too
+        raise SettingsError(f"--gains must be finite positive numbers up to 1e7, got {gains!r}")
+    with _results(out, "sweep_gain_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        _check_size(model, None, v_des)
+        frame, summ = run_sweep(model, sorted(values), _reference(sigma, v_des, "auto", "speed"))
+        if plot:
+            from rail_ocp.reports.plots import plot_sweep
 
-        plot_sweep(frame, summ, out)
-    write_csv(frame, out / "sweep_gain.csv")
-    write_json(summ, out / "sweep_gain_summary.json")
+            plot_sweep(frame, summ, rs.staging)
+        write_csv(frame, rs.path("sweep_gain.csv"))
+        rs.summary = summ
     if quiet:
         return
     sec = frame[frame["section"] == summ["section"]]
     table = Table(
-        title=f"steady voltage on {summ['section']}: feedback IS vs exact ({sec['exact_voltage_V'].iloc[0]:.4f} V)"
+        title=escape(
+            f"steady voltage on {summ['section']}: feedback IS vs exact ({sec['exact_voltage_V'].iloc[0]:.4f} V)"
+        )
     )
     for c in ("K [V/(m/s)]", "stable", "V feedback [V]", "error [V]", "speed error [m/s]"):
-        table.add_column(c, justify="right")
+        table.add_column(escape(c), justify="right")
     for _, r in sec.iterrows():
         status = "limit cycle" if r["limit_cycle"] else ("yes" if r["stable"] else "no")
         cells = [
@@ -542,27 +798,28 @@ def sweep_gain(
 @app.command()
 @_fail_cleanly
 def reproduce(
-    out: OutOpt = Path("results"),
+    out: Annotated[
+        Path,
+        typer.Option("--out", "-o", help=_h("Directory for the reports and figures.")),
+    ] = Path("results"),
     quiet: QuietOpt = False,
 ) -> None:
     """Regenerate results/paper_reproduction.md: every figure of the paper beside ours."""
     from rail_ocp.reports.reproduce import write_reproduction
 
     _setup_logging(quiet)
-    _check_out(out)
-    paths = write_reproduction(out)
-    if not quiet:
-        console.print("wrote " + ", ".join(str(p) for p in paths))
+    with _results(out, "paper_reproduction.json", quiet) as rs:
+        write_reproduction(rs.staging)
 
 
 @app.command("route")
 @_fail_cleanly
 def route_command(
     route: RouteOpt = "test",
-    out: OutOpt = Path("results"),
+    out: OutOpt = RUN_OUT,
     plot: PlotOpt = False,
     export_json: Annotated[
-        Path | None, typer.Option("--export-json", help="Also write the route in TTOBench JSON format.")
+        Path | None, typer.Option("--export-json", help=_h("Also write the route in TTOBench JSON format."))
     ] = None,
     quiet: QuietOpt = False,
 ) -> None:
@@ -570,13 +827,14 @@ def route_command(
     from rail_ocp.scenario import load_route
 
     _setup_logging(quiet)
-    _check_out(out)
     r = load_route(route)
     paths = []
     if plot:
         from rail_ocp.reports.route_plot import plot_route
 
-        paths += plot_route(r, out, f"route_{r.name}")
+        with _results(out, f"route_{r.name}_summary.json", quiet) as rs:
+            plot_route(r, rs.staging, f"route_{r.name}")
+            rs.summary = {"route": r.name, "length_m": r.length_m}
     if export_json is not None:
         from rail_ocp.scenario.ttobench import write_ttobench
 

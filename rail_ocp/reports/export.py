@@ -1,8 +1,7 @@
 """Export: solutions as tables (pandas) and summaries as JSON-ready dictionaries.
 
-Every file is written to a temporary file beside its target and renamed into place, so a
-failed or interrupted run never leaves a half-written CSV and never damages an earlier
-result. Commands compute everything first and write last.
+The command line writes these through :class:`rail_ocp.io.results.ResultSet`, which moves a
+run's files into ``--out`` as one set.
 """
 
 from __future__ import annotations
@@ -14,8 +13,9 @@ import pandas as pd
 
 from rail_ocp.io.files import clean_json
 from rail_ocp.model.solution import Solution
+from rail_ocp.simulate.integrate import full_scale
 
-__all__ = ["column_name", "solution_frame", "summary"]
+__all__ = ["column_name", "segment_summary", "solution_frame", "summary"]
 
 
 def column_name(name: str) -> str:
@@ -109,8 +109,50 @@ def summary(sol: Solution) -> dict[str, Any]:
         "max_coupler_force_N": _max_coupler_force(sol),
         "sections": sections,
     }
+    if full_scale(model):
+        out["segments"] = segment_summary(sol)
     out |= {k: v for k, v in sol.info.items() if not isinstance(v, np.ndarray)}
     return clean_json(out)
+
+
+def segment_summary(sol: Solution) -> list[dict[str, Any]]:
+    """A real line's run per speed-limit segment, in the units of the railway.
+
+    Each row covers the stretch of one speed limit, by the locomotive carbody's position:
+    its start and end [km], the limit, the mean (distance over time) and top speeds [km/h],
+    the time spent there [s], the energy drawn there [kWh] (the integral of the track power,
+    as :attr:`Solution.energy_J`), and the largest tractive and brake forces [kN].
+    """
+    route = sol.model.route
+    limits = list(route.speed_limits_mps)
+    ends = [pos for pos, _ in limits[1:]] + [route.length_m]
+    t, s = sol.time_s, sol.position_m
+    keep = t <= sol.journey_time_s
+    t, s = t[keep], s[keep]
+    power = sol.outputs["power_W"].ravel()[keep]
+    traction = sol.tractive_force_N[keep]
+    brake = None if sol.brake_N is None else sol.brake_N[keep]
+    rows = []
+    for (start, limit), end in zip(limits, ends, strict=True):
+        inside = (s >= start) & (s < end)
+        if inside.sum() < 2:
+            continue
+        ti, si = t[inside], s[inside]
+        duration = float(ti[-1] - ti[0])
+        rows.append(
+            {
+                "start_km": start / 1e3,
+                "end_km": end / 1e3,
+                "speed_limit_kmh": limit * 3.6,
+                "mean_speed_kmh": float(si[-1] - si[0]) / duration * 3.6 if duration > 0 else 0.0,
+                "max_speed_kmh": float(sol.speed_mps[keep][inside].max()) * 3.6,
+                "time_s": duration,
+                "energy_kWh": float(np.trapezoid(power[inside], ti)) / 3.6e6,
+                "max_tractive_force_kN": float(traction[inside].max()) / 1e3,
+                "max_brake_force_kN": None if brake is None else float(brake[inside].max()) / 1e3,
+            }
+        )
+    return rows
 
 
 def _max_coupler_force(sol: Solution) -> float | None:

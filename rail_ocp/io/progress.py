@@ -1,0 +1,56 @@
+"""Progress of long loops: library code reports ``(done, total, label)``, a front end renders it.
+
+The library never draws anything: a loop (the inverse's windows, the gain sweep, the
+simulation's chunks) calls :func:`report` after each step, which does nothing unless a
+front end has installed a sink with :func:`reporting`. The command line installs one that
+draws a rich progress bar per label, with the count, the elapsed time and an ETA::
+
+    from rail_ocp.io import progress
+
+    for k, window in enumerate(windows, start=1):
+        solve(window)
+        progress.report(k, len(windows), "window")
+
+The sink lives in a :class:`contextvars.ContextVar`, so a thread or a forked helper process
+that never installed one reports nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+
+__all__ = ["Sink", "report", "reporting"]
+
+Sink = Callable[[float, float, str], None]
+"""A receiver of progress: ``sink(done, total, label)``; ``done`` grows towards ``total``."""
+
+_sink: ContextVar[Sink | None] = ContextVar("rail_ocp_progress_sink", default=None)
+
+
+def report(done: float, total: float, label: str) -> None:
+    """Tell the installed sink (if any) that ``done`` of ``total`` units of ``label`` are done.
+
+    Parameters
+    ----------
+    done
+        Units finished so far (windows, gains, metres of route).
+    total
+        Units in all; a step may report a new total when the count changes.
+    label
+        What is counted, e.g. ``"window"``, ``"gain"``, ``"simulation"``; one bar per label.
+    """
+    sink = _sink.get()
+    if sink is not None:
+        sink(float(done), float(total), label)
+
+
+@contextmanager
+def reporting(sink: Sink) -> Iterator[None]:
+    """Send every :func:`report` made inside the ``with`` block to ``sink``."""
+    token = _sink.set(sink)
+    try:
+        yield
+    finally:
+        _sink.reset(token)
