@@ -285,13 +285,17 @@ def _progress(quiet: bool) -> Iterator[None]:
         transient=True,
     )
     tasks: dict[str, Any] = {}
+    last: dict[str, float] = {}
 
-    def sink(done: float, total: float, label: str) -> None:
+    def sink(done: float, total: float, label: str, detail: str) -> None:
         if not tasks:
             bars.start()  # only once there is something to show: a run that fails early prints one line
         if label not in tasks:
             tasks[label] = bars.add_task(label, total=total)
-        bars.update(tasks[label], completed=done, total=total)
+        elif done < last[label]:
+            bars.reset(tasks[label], total=total)
+        last[label] = done
+        bars.update(tasks[label], completed=done, total=total, description=f"{label} {detail}".strip())
 
     try:
         with progress.reporting(sink):
@@ -355,11 +359,9 @@ def _print_summary(summary: dict[str, Any], title: str) -> None:
 
 def _print_line_summary(summary: dict[str, Any], title: str) -> None:
     """A real line's summary in the units of the railway: per speed-limit segment, km/h, kN, kWh."""
-    table = Table(title=escape(title))
-    cols = ("km", "limit [km/h]", "mean [km/h]", "max [km/h]", "time [s]", "energy [kWh]",
-            "max traction [kN]", "max brake [kN]")  # fmt: skip
-    for col in cols:
-        table.add_column(escape(col), justify="right")
+    table = Table(title=escape(f"{title}, by speed limit (speeds in km/h, forces the largest in kN)"))
+    for col in ("km", "limit", "mean", "top", "time [s]", "energy [kWh]", "traction", "brake"):
+        table.add_column(escape(col), justify="right", no_wrap=col == "km")
     for seg in summary["segments"]:
         cells = [f"{seg['start_km']:.2f}-{seg['end_km']:.2f}", f"{seg['speed_limit_kmh']:.0f}",
                  f"{seg['mean_speed_kmh']:.1f}", f"{seg['max_speed_kmh']:.1f}", f"{seg['time_s']:.0f}",

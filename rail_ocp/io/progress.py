@@ -9,7 +9,7 @@ draws a rich progress bar per label, with the count, the elapsed time and an ETA
 
     for k, window in enumerate(windows, start=1):
         solve(window)
-        progress.report(k, len(windows), "window")
+        progress.report(k, len(windows), "inverse", f"window {k}")
 
 The sink lives in a :class:`contextvars.ContextVar`, so a thread or a forked helper process
 that never installed one reports nothing.
@@ -23,13 +23,13 @@ from contextvars import ContextVar
 
 __all__ = ["Sink", "report", "reporting"]
 
-Sink = Callable[[float, float, str], None]
-"""A receiver of progress: ``sink(done, total, label)``; ``done`` grows towards ``total``."""
+Sink = Callable[[float, float, str, str], None]
+"""A receiver of progress: ``sink(done, total, label, detail)``; ``done`` grows towards ``total``."""
 
 _sink: ContextVar[Sink | None] = ContextVar("rail_ocp_progress_sink", default=None)
 
 
-def report(done: float, total: float, label: str) -> None:
+def report(done: float, total: float, label: str, detail: str = "") -> None:
     """Tell the installed sink (if any) that ``done`` of ``total`` units of ``label`` are done.
 
     Parameters
@@ -39,11 +39,14 @@ def report(done: float, total: float, label: str) -> None:
     total
         Units in all; a step may report a new total when the count changes.
     label
-        What is counted, e.g. ``"window"``, ``"gain"``, ``"simulation"``; one bar per label.
+        What is counted, e.g. ``"inverse"``, ``"gain sweep"``, ``"simulation"``; one bar per
+        label. A ``done`` below the last one reported starts the bar again (a second run).
+    detail
+        Shown beside the label, e.g. ``"window 63"``.
     """
     sink = _sink.get()
     if sink is not None:
-        sink(float(done), float(total), label)
+        sink(float(done), float(total), label, detail)
 
 
 @contextmanager

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from rail_ocp.io import progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.steady import inverse_steady
 from rail_ocp.model.train_model import TrainModel
@@ -170,7 +171,7 @@ def sweep_gain(
     k_crit = critical_gain(model, v_des, section)
     k_crit_qs = critical_gain(model, v_des, section, quasi_steady_current=True)
     rows = []
-    for gain in gains:
+    for k, gain in enumerate(gains, start=1):
         fb = simulate_feedback(
             model, replace(FeedbackSettings(gain_V_per_mps=gain), reference=reference), settings=output
         )
@@ -199,6 +200,7 @@ def sweep_gain(
             gain,
             "limit cycle" if cycle.detected else ("stable" if linear_stable else "unstable"),
         )
+        progress.report(k, len(gains), "gain sweep", f"K = {gain:g}")
     frame = pd.DataFrame(rows)
     ok = frame[frame["stable"] & (frame["section"] == section)]
     slope = (

@@ -823,6 +823,7 @@ def solve_inverse(
                     "%s %d: %s in %d iterations, t = %.1f s, %.0f m%s", name, i + 1, st["return_status"],
                     st["iter_count"], t0, pos_here, f", intervals of {h_w:.3g} s" if by_position else "",
                 )  # fmt: skip
+            progress.report(pos_here, finish_m, "inverse", f"window {i + 1}")
             yield _Window(
                 states=z_w[:, : keep * d + 1],
                 time_s=t0 + np.concatenate([[0.0], np.cumsum(h_k[:keep])]),

@@ -17,7 +17,7 @@ import numpy as np
 from rail_ocp.io.files import write_atomic
 from rail_ocp.model.solution import Solution
 
-__all__ = ["plot_overlay", "plot_solution", "save_figure"]
+__all__ = ["plot_overlay", "plot_solution", "reference_label", "save_figure", "speed_limit_along"]
 
 
 def save_figure(fig: plt.Figure, path: Path) -> Path:
@@ -28,10 +28,46 @@ def save_figure(fig: plt.Figure, path: Path) -> Path:
         plt.close(fig)
 
 
-def _limit(ax: plt.Axes, sol: Solution) -> None:
+def speed_limit_along(sol: Solution) -> np.ndarray:
+    """The speed limit at the locomotive carbody's position at every output time."""
+    limits = sol.model.route.speed_limits_mps
+    starts = np.array([pos for pos, _ in limits])
+    values = np.array([v for _, v in limits])
+    return values[np.clip(np.searchsorted(starts, sol.position_m, side="right") - 1, 0, len(values) - 1)]
+
+
+def reference_label(sol: Solution) -> str:
+    """What the reference speed is: the exponential of Eq. (18), or the speed-limit profile."""
+    profile = sol.info.get("reference_profile")
+    if profile is None:  # as ReferenceSettings' "auto" decides
+        profile = "exponential" if len(sol.model.route.speed_limits_mps) == 1 else "speed_limits"
+    return {
+        "exponential": "reference (Eq. 18)",
+        "speed_limits": "speed-limit reference",
+        "step": "reference (step)",
+        "ramp": "reference (ramp)",
+    }.get(str(profile), "reference")
+
+
+def _limit(ax: plt.Axes, sol: Solution) -> float:
+    """Draw the speed limit (a step line over time on a line with several); return its top."""
     limits = sol.model.route.speed_limits_mps
     if len(limits) == 1:
         ax.axhline(limits[0][1], color="tab:red", ls="--", lw=1, label="speed restriction")
+        return float(limits[0][1])
+    along = speed_limit_along(sol)
+    ax.plot(sol.time_s, along, color="tab:red", ls="--", lw=1, drawstyle="steps-post", label="speed limit")
+    return float(along.max())
+
+
+def _speed_axes(ax: plt.Axes, solutions: Sequence[Solution]) -> None:
+    """The speed axis from zero to above everything drawn: speeds, the reference, the limit."""
+    top = _limit(ax, solutions[0])
+    for sol in solutions:
+        top = max(top, float(np.nanmax(sol.speed_mps)))
+        if sol.reference_speed_mps is not None:
+            top = max(top, float(np.nanmax(sol.reference_speed_mps)))
+    ax.set_ylim(min(0.0, *(float(np.nanmin(s.speed_mps)) for s in solutions)), top * 1.08)
 
 
 def plot_solution(sol: Solution, out_dir: Path, prefix: str | None = None) -> list[Path]:
@@ -43,12 +79,11 @@ def plot_solution(sol: Solution, out_dir: Path, prefix: str | None = None) -> li
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(t, sol.speed_mps, label="carbody speed")
     if sol.reference_speed_mps is not None:
-        ax.plot(t, sol.reference_speed_mps, "k:", lw=1, label="reference (Eq. 18)")
-    _limit(ax, sol)
+        ax.plot(t, sol.reference_speed_mps, "k:", lw=1, label=reference_label(sol))
+    _speed_axes(ax, [sol])
     ax.set(xlabel="Time [s]", ylabel="Speed [m/s]", title=f"Speed, {sol.method} ({sol.model.route.name})")
-    ax.set_ylim(0, max(0.6, float(sol.speed_mps.max()) * 1.1))
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right" if len(sol.model.route.speed_limits_mps) == 1 else "best", fontsize=8)
     paths.append(save_figure(fig, out_dir / f"{prefix}_speed.png"))
 
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -96,8 +131,11 @@ def plot_overlay(
             }[key]
             ax.plot(sol.time_s, series, label=label, lw=1.2)
         if key == "speed" and solutions[0].reference_speed_mps is not None:
-            ax.plot(solutions[0].time_s, solutions[0].reference_speed_mps, "k:", lw=1, label="reference")
-        if key != "speed":
+            ref = solutions[0]
+            ax.plot(ref.time_s, ref.reference_speed_mps, "k:", lw=1, label=reference_label(ref))
+        if key == "speed":
+            _speed_axes(ax, solutions)
+        else:
             vals = np.concatenate(
                 [{"voltage": s.voltage_V, "tractive_force": s.tractive_force_N}[key] for s in solutions]
             )

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.io import progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -245,6 +246,7 @@ def _run(
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
         pos = np.array(finish_pos(xf)).ravel()
+        progress.report(min(float(pos[-1]), finish), finish, "simulation", "m of route")
         crossed = _crossing(
             np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
         )
@@ -424,7 +426,11 @@ def simulate_feedback(
         p,
         reference.speed_along(t_all, _positions(model, x_all, model.train.front_index)),
         t_fin,
-        {"gain_V_per_mps": feedback.gain_V_per_mps, "desired_speed_mps": reference.desired_speed_mps},
+        {
+            "gain_V_per_mps": feedback.gain_V_per_mps,
+            "desired_speed_mps": reference.desired_speed_mps,
+            "reference_profile": reference.settings.profile,
+        },
         brake_N=b_all if brake is not None else None,
     )
 
