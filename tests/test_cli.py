@@ -326,3 +326,13 @@ def test_window_option_reaches_the_nlp(tmp_path, monkeypatch, command, target):
     result = runner.invoke(app, [command, "--parallel", "-q", "--out", str(tmp_path)])
     assert isinstance(result.exception, Stop)
     assert [(col.window_s, col.parallel) for col in seen] == [("auto", True)]
+
+
+def test_table_headers_keep_their_units(feedback_run):
+    # rich markup once swallowed every bracketed word starting in lower case
+    result, out = feedback_run
+    assert result.exit_code == 0
+    text = _flat(result.stdout)
+    for unit in ("[m/s]", "[V]", "[N]"):
+        assert unit in text, (unit, text)
+    assert f"into {out}" in text  # says where it wrote
