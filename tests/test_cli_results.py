@@ -126,7 +126,7 @@ def test_out_that_cannot_be_a_folder_fails_before_computing(tmp_path, no_compute
         ("feedback", ["[m/s]", "[s]", "[V/(m/s)]", "[1/s]", "[loads]", *PROFILES]),
         ("forward", ["[V]", "[s]"]),
         ("inverse", ["[s]", "[m/s]"]),
-        ("sweep-gain", ["[V/(m/s)]"]),
+        ("sweep-gain", ["[V/(m/s)]", "[m/s]"]),
     ],
 )
 def test_help_keeps_units_and_lists_the_profiles(command, words):
@@ -346,3 +346,43 @@ def test_a_speed_limit_reference_is_labelled_drawn_and_inside_the_axes(real_line
     assert "speed-limit reference" in legend and "speed limit" in legend
     assert not any("Eq. 18" in t for t in legend)
     assert top >= max(float(max(y)) for y in lines)
+
+
+def test_a_log_line_is_printed_once_beside_a_root_handler(tmp_path):
+    # a host application (or logging.basicConfig) with its own handler on stderr
+    import logging
+    import sys
+
+    class Stderr(logging.StreamHandler):
+        @property
+        def stream(self):
+            return sys.stderr
+
+        @stream.setter
+        def stream(self, value):
+            pass
+
+    root = logging.getLogger()
+    handler = Stderr()
+    root.addHandler(handler)
+    try:
+        result = _invoke("forward", "--out", tmp_path)
+    finally:
+        root.removeHandler(handler)
+    assert result.exit_code == 0, result.output
+    assert result.stderr.count("reached the finish") == 1, result.stderr
+
+
+def test_the_command_line_draws_a_bar_with_count_and_eta(tmp_path, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    import rail_ocp.cli as cli
+
+    screen = io.StringIO()
+    monkeypatch.setattr(cli, "err_console", Console(file=screen, force_terminal=True, width=120))
+    result = _invoke("sweep-gain", "--gains", "200,500", "--out", tmp_path)
+    assert result.exit_code == 0, result.output
+    text = screen.getvalue()
+    assert "gain sweep K = 500" in text and "2/2" in text and "ETA" in text
