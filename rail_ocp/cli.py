@@ -33,13 +33,18 @@ def _one_line(exc: BaseException) -> None:
 
 class _Group(typer.core.TyperGroup):
     """The command group: errors raised while a command's options are parsed (the range
-    checks of :func:`_number`) end in one line and exit code 1, as the commands' own do."""
+    checks of :func:`_number`) end in one line and exit code 1, as the commands' own do.
+    The ``rail_ocp`` logger's propagation, which a command turns off, is restored after it."""
 
     def invoke(self, ctx: Any) -> Any:
+        log = logging.getLogger("rail_ocp")
+        propagate = log.propagate
         try:
             return super().invoke(ctx)
         except (RailOcpError, OSError) as exc:
             _one_line(exc)
+        finally:
+            log.propagate = propagate
 
 
 app = typer.Typer(

@@ -386,3 +386,14 @@ def test_the_command_line_draws_a_bar_with_count_and_eta(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     text = screen.getvalue()
     assert "gain sweep K = 500" in text and "2/2" in text and "ETA" in text
+
+
+def test_the_inverse_reports_its_windows_and_writes_its_set(tmp_path):
+    seen = []
+    with progress.reporting(lambda done, total, label, detail: seen.append((label, done, total, detail))):
+        result = _invoke("inverse", "--out", tmp_path, "-q")
+    assert result.exit_code == 0, (result.output, result.exception)
+    windows = [s for s in seen if s[0] == "inverse"]
+    assert windows and windows[0][3] == "window 1"
+    assert all(0 <= d <= t for _, d, t, _ in windows)
+    assert sorted(verify_set(tmp_path, "inverse_summary.json")) == ["inverse.csv"]

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from rail_ocp.io import progress
+from rail_ocp.io.progress import report as report_progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.steady import inverse_steady
 from rail_ocp.model.train_model import TrainModel
@@ -200,7 +200,7 @@ def sweep_gain(
             gain,
             "limit cycle" if cycle.detected else ("stable" if linear_stable else "unstable"),
         )
-        progress.report(k, len(gains), "gain sweep", f"K = {gain:g}")
+        report_progress(k, len(gains), "gain sweep", f"K = {gain:g}")
     frame = pd.DataFrame(rows)
     ok = frame[frame["stable"] & (frame["section"] == section)]
     slope = (

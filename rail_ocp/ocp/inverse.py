@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.io.progress import report as report_progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -823,7 +824,7 @@ def solve_inverse(
                     "%s %d: %s in %d iterations, t = %.1f s, %.0f m%s", name, i + 1, st["return_status"],
                     st["iter_count"], t0, pos_here, f", intervals of {h_w:.3g} s" if by_position else "",
                 )  # fmt: skip
-            progress.report(pos_here, finish_m, "inverse", f"window {i + 1}")
+            report_progress(pos_here, finish_m, "inverse", f"window {i + 1}")
             yield _Window(
                 states=z_w[:, : keep * d + 1],
                 time_s=t0 + np.concatenate([[0.0], np.cumsum(h_k[:keep])]),

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
-from rail_ocp.io import progress
+from rail_ocp.io.progress import report as report_progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -246,7 +246,7 @@ def _run(
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
         pos = np.array(finish_pos(xf)).ravel()
-        progress.report(min(float(pos[-1]), finish), finish, "simulation", "m of route")
+        report_progress(min(float(pos[-1]), finish), finish, "simulation", "m of route")
         crossed = _crossing(
             np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
         )
