@@ -221,7 +221,7 @@ def _journey_estimate_s(model: Any, v_des: float | None = None) -> float:
     total = 0.0
     for (start, limit), end in zip(limits, ends, strict=True):
         speed = 0.9 * limit if v_des is None else min(v_des, limit)
-        total += max(0.0, min(end, route.length_m) - max(start, 0.0)) / speed
+        total += max(0.0, min(end, route.length_m) - max(start, 0.0)) / max(speed, 1e-3)
     return total
 
 

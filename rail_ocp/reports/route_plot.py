@@ -170,5 +170,5 @@ def plot_route(route: Route, out_dir: Path, prefix: str = "route") -> list[Path]
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     paths.append(save_figure(fig, out_dir / f"{prefix}_plan.png"))
-    logger.info("wrote route figures %s", ", ".join(str(p) for p in paths))
+    logger.debug("wrote route figures %s", ", ".join(str(p) for p in paths))
     return paths
