@@ -63,10 +63,9 @@ def _h(text: str) -> str:
     return escape(text)
 
 
-def _checked(*names: str, help: str, limits: tuple[Any, ...]) -> Any:
-    """A numeric option with escaped help, range-checked by :func:`_number` (``limits`` = ``(lo, hi[, above])``)."""
-    lo, hi, *above = limits
-    return typer.Option(*names, help=_h(help), callback=_number(lo, hi, above=bool(above and above[0])))
+def _checked(*names: str, help: str, lo: float, hi: float, above: bool = False) -> Any:
+    """A numeric option with escaped help, range-checked where it is parsed by :func:`_number`."""
+    return typer.Option(*names, help=_h(help), callback=_number(lo, hi, above=above))
 
 
 def _number(
@@ -127,23 +126,25 @@ DtOpt = Annotated[
     _checked(
         "--dt",
         help="Output interval [s]; default 0.01 s (G-scale), 1 s (full-scale lines).",
-        limits=(0, 60, True),
+        lo=0,
+        hi=60,
+        above=True,
     ),
 ]
 GainOpt = Annotated[
     float,
-    _checked("--gain", "-K", help="Feedback gain K [V/(m/s)], Eq. (17).", limits=(0, 1e7, True)),
+    _checked("--gain", "-K", help="Feedback gain K [V/(m/s)], Eq. (17).", lo=0, hi=1e7, above=True),
 ]
 SigmaOpt = Annotated[
     float,
     _checked(
-        "--sigma", help="Rate sigma of the exponential reference, Eq. (18) [1/s].", limits=(0, 1e3, True)
+        "--sigma", help="Rate sigma of the exponential reference, Eq. (18) [1/s].", lo=0, hi=1e3, above=True
     ),
 ]
 VdesOpt = Annotated[
     float | None,
     _checked(
-        "--v-des", help="Desired speed [m/s]; default 0.9 x the speed restriction.", limits=(0, 200, True)
+        "--v-des", help="Desired speed [m/s]; default 0.9 x the speed restriction.", lo=0, hi=200, above=True
     ),
 ]
 ProfileOpt = Annotated[
@@ -318,7 +319,7 @@ def _reference(sigma: float, v_des: float | None, profile: str, tracking: str) -
 
 WagonsOpt = Annotated[
     int | None,
-    _checked("--wagons", help="Number of wagons, 0-300 (default: as in the train file).", limits=(0, 300)),
+    _checked("--wagons", help="Number of wagons, 0-300 (default: as in the train file).", lo=0, hi=300),
 ]
 LoadOpt = Annotated[
     str | None, typer.Option("--load", help=_h("Wagon load: loaded or empty (train files with [loads])."))
@@ -414,7 +415,8 @@ def _wrote(rs: Any, quiet: bool) -> None:
     """Say where a committed result set is."""
     if not quiet:
         console.print(
-            f"wrote {len(rs.written)} files into {rs.out}: " + ", ".join(p.name for p in rs.written)
+            f"wrote {len(rs.written)} files into {rs.out}: "
+            + ", ".join(str(p.relative_to(rs.out)) for p in rs.written)
         )
 
 
@@ -439,7 +441,7 @@ def forward(
     fidelity: FidelityOpt = "multibody",
     voltage: Annotated[
         float,
-        _checked("--voltage", "-V", help="Constant track voltage [V].", limits=(-1e6, 1e6)),
+        _checked("--voltage", "-V", help="Constant track voltage [V].", lo=-1e6, hi=1e6),
     ] = 5.6,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
@@ -534,7 +536,9 @@ IntervalOpt = Annotated[
     _checked(
         "--interval",
         help="Collocation interval h [s]; default 0.05 s (G-scale), 1 s (full scale).",
-        limits=(0, 60, True),
+        lo=0,
+        hi=60,
+        above=True,
     ),
 ]
 WindowOpt = Annotated[
@@ -544,7 +548,9 @@ WindowOpt = Annotated[
         help="Solve in overlapping windows of this length [s] (default: one NLP on short routes; on "
         "full-scale lines 50 s, 12 s for a train of more than 50 states such as 40 wagons, 20 s for "
         "a multibody train).",
-        limits=(0, 7200, True),
+        lo=0,
+        hi=7200,
+        above=True,
     ),
 ]
 ParallelOpt = Annotated[
@@ -562,7 +568,8 @@ DegreeOpt = Annotated[
     _checked(
         "--degree",
         help="Radau collocation points per interval, 1-9 (default: 3; 2 on lines of 1 km or more).",
-        limits=(1, 9),
+        lo=1,
+        hi=9,
     ),
 ]
 VoltProfileOpt = Annotated[
@@ -570,7 +577,7 @@ VoltProfileOpt = Annotated[
 ]
 RegOpt = Annotated[
     float,
-    _checked("--regularisation", help="Weight of the voltage-change penalty.", limits=(0, 1e6)),
+    _checked("--regularisation", help="Weight of the voltage-change penalty.", lo=0, hi=1e6),
 ]
 LinsolOpt = Annotated[str, typer.Option("--linear-solver", help=_h("Ipopt linear solver."))]
 TolOpt = Annotated[
@@ -578,7 +585,8 @@ TolOpt = Annotated[
     _checked(
         "--tol",
         help="Ipopt tolerance, 1e-12 to 1 (default: 1e-8; 1e-5 on lines of 1 km or more).",
-        limits=(1e-12, 1),
+        lo=1e-12,
+        hi=1,
     ),
 ]
 IterOpt = Annotated[
@@ -586,7 +594,8 @@ IterOpt = Annotated[
     _checked(
         "--max-iter",
         help="Ipopt iteration cap per window (default: 100; 500 on lines of 1 km or more).",
-        limits=(1, 1e6),
+        lo=1,
+        hi=1e6,
     ),
 ]
 
