@@ -340,7 +340,8 @@ def test_line_report_command_passes_its_options(tmp_path, monkeypatch):
     args = ["line-report", "--route", "test", "--wagons", "3", "--gain", "250", "--out", str(out), "-q"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert seen["args"] == ("test", "class232_freight", 3, "loaded", "vehicle", out)
+    assert seen["args"][:5] == ("test", "class232_freight", 3, "loaded", "vehicle")
+    assert seen["args"][5].parent == out  # written into the result set's staging folder
     assert seen["kwargs"] == {"gain_V_per_mps": 250.0}
 
 
@@ -350,3 +351,13 @@ def test_line_report_command_refuses_a_file_as_out(tmp_path):
     result = runner.invoke(app, ["line-report", "--out", str(out), "-q"])
     assert result.exit_code == 1
     assert str(out) in _flat(result.stderr)
+
+
+def test_table_headers_keep_their_units(feedback_run):
+    # rich markup once swallowed every bracketed word starting in lower case
+    result, out = feedback_run
+    assert result.exit_code == 0
+    text = _flat(result.stdout)
+    for unit in ("[m/s]", "[V]", "[N]"):
+        assert unit in text, (unit, text)
+    assert f"into {out}" in text  # says where it wrote
