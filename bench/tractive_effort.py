@@ -16,8 +16,8 @@ What is computed
   is the largest one that keeps (i) V <= voltage_max_V, (ii) the motor current at or below
   the current that gives the starting tractive effort, (iii) the generator power
   V * sum(i) <= generator_power_max_W; the resulting effort is then capped by (iv) the
-  Curtius-Kniffler adhesion of the locomotive's mass. All limits come from the scenario's
-  ``[traction_limits]`` table.
+  Curtius-Kniffler adhesion of the locomotive's mass. The current limit is the scenario's
+  ``controller.current_max_A``, the others come from its ``[traction_limits]`` table.
 * Top speeds on level track, locomotive alone and with 40 loaded (and 40 empty) wagons:
   at the maximum voltage with ``rail_ocp.model.steady.forward_steady``, and under the limits
   (the speed where the limited effort meets the Davis resistance, checked against
@@ -81,9 +81,9 @@ class Limits:
         self.k_emf = m.back_emf_V_per_rad_per_s * m.gear_ratio / r_w  # back-EMF per m/s
         self.k_force = 2.0 * m.torque_Nm_per_A / r_w * len(m.wheelsets)  # rim force per A, Eq. (7)
         self.v_max = train.voltage_max_V
-        self.te_max = float(table["max_tractive_effort_N"])
         self.p_gen = float(table["generator_power_max_W"])
-        self.i_max = self.te_max / (self.n_motors * self.k_force)
+        self.i_max = float(train.current_max_A)  # the starting tractive effort, in the model's amperes
+        self.te_max = self.i_max * self.n_motors * self.k_force
         self.a_coef, self.b_coef = traction_coefficients(train)
 
     def voltage(self, v_mps: np.ndarray) -> np.ndarray:

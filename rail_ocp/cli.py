@@ -124,14 +124,14 @@ def _model(
     route: str, train: str, wagons: int | None = None, load: str | None = None, fidelity: str = "multibody"
 ) -> Any:
     from rail_ocp.model.train_model import ModelOptions, TrainModel
-    from rail_ocp.scenario import load_route
+    from rail_ocp.scenario import check_journey, load_route
     from rail_ocp.scenario.consist import load_consist
 
     # Yaw states only where bodies turn relative to each other; otherwise yaw = track heading.
     options = ModelOptions(yaw=fidelity == "multibody")
-    return TrainModel(
-        load_consist(train, wagons=wagons, load=load, fidelity=fidelity), load_route(route), options
-    )
+    consist, track = load_consist(train, wagons=wagons, load=load, fidelity=fidelity), load_route(route)
+    check_journey(consist, track)
+    return TrainModel(consist, track, options)
 
 
 def _print_summary(summary: dict[str, Any], title: str) -> None:
@@ -568,6 +568,7 @@ def route_command(
 ) -> None:
     """Describe a route: length, speed limits, gradients, curves; plot it with --plot."""
     from rail_ocp.scenario import load_route
+    from rail_ocp.scenario.names import safe_name
 
     _setup_logging(quiet)
     _check_out(out)
@@ -576,7 +577,7 @@ def route_command(
     if plot:
         from rail_ocp.reports.route_plot import plot_route
 
-        paths += plot_route(r, out, f"route_{r.name}")
+        paths += plot_route(r, out, f"route_{safe_name(r.name, r.source, 'route.name')}")
     if export_json is not None:
         from rail_ocp.scenario.ttobench import write_ttobench
 

@@ -332,7 +332,7 @@ BAD = {
     "negative speed": (("speed limits", "values", 1, 1), -60, "speed limits.values[1][1]"),
     "string gradient": (("gradients", "values", 1, 1), "5", "gradients.values[1][1]"),
     "gradient as ratio": (("gradients", "values", 1, 1), 500.0, "gradients.values[1][1]"),
-    "pair for a triple": (("curvatures", "values", 1), [200.0, 800.0], "curvatures.values[1]"),
+    "pair for a triple": (("curvatures", "values", 1), [200.0, 800.0], "curvatures.values[1][2]"),
 }
 
 

@@ -9,7 +9,8 @@ fidelity with :func:`reduce_fidelity`.
 TOML additions
 --------------
 Two optional keys, read here and removed before :func:`rail_ocp.scenario.parse_train`
-is called (which would ignore them anyway)::
+is called (which accepts and ignores them, so that :func:`~rail_ocp.scenario.load_train`
+reads the same file)::
 
     [loads]                      # load name -> vehicle type of the wagons
     loaded = "eanos_loaded"
@@ -49,14 +50,12 @@ link forces cancel and traction, resistance and mass are unchanged.
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.scenario.loader import parse_train
-from rail_ocp.scenario.shipped import known_trains, scenario_dir
+from rail_ocp.scenario.loader import parse_train, read_toml, resolve
 from rail_ocp.scenario.types import Body, Link, Motor, ScenarioError, Train
 
 __all__ = [
@@ -82,22 +81,6 @@ def vehicle_body_name(vehicle: str) -> str:
 
 
 # --------------------------------------------------------------------------- loading
-
-
-def _resolve_train(name_or_path: str | Path) -> Path:
-    """Path of a shipped train (by name) or of a TOML file, as ``load_train`` resolves it."""
-    text = str(name_or_path)
-    path = Path(text)
-    if path.suffix == ".toml" or path.exists() or "/" in text:
-        if not path.is_file():
-            raise ScenarioError(path, "train", "file not found")
-        return path
-    candidate = scenario_dir() / "trains" / f"{text}.toml"
-    if not candidate.is_file():
-        raise ScenarioError(
-            text, "train", f"unknown train '{text}'; known trains: {', '.join(known_trains())}"
-        )
-    return candidate
 
 
 def _check_fidelity(fidelity: str) -> None:
@@ -140,14 +123,8 @@ def load_consist(
         although ``load`` was given.
     """
     _check_fidelity(fidelity)
-    path = _resolve_train(name_or_path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(path, "train", f"not valid TOML ({exc})") from None
-    except OSError as exc:
-        raise ScenarioError(path, "train", f"cannot read file ({exc.strerror})") from None
+    path = resolve(name_or_path, "train")
+    data = read_toml(path, "train")
     data = adjust_consist(data, wagons=wagons, load=load, source=path)
     return reduce_fidelity(parse_train(data, path), fidelity)
 

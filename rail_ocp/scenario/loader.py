@@ -2,8 +2,25 @@
 
 A scenario is plain data. ``load_train`` and ``load_route`` accept either the name of a
 scenario shipped with the package (``"test"``, ``"br232_gondola"``) or a path to a TOML
-file. A malformed file raises :class:`ScenarioError`, whose message names the file, the
-field and what was expected.
+file. The file's shape is checked by the pydantic models of
+:mod:`rail_ocp.scenario.schema` (unknown keys, types, ranges); the checks that relate
+several fields are made here, while the frozen dataclasses of
+:mod:`rail_ocp.scenario.types` are built. A malformed file raises :class:`ScenarioError`,
+whose message names the file, the field and what was expected.
+
+Meanings worth knowing:
+
+* ``[[consist]] count`` is an integer >= 1; a train has at most
+  :data:`~rail_ocp.scenario.schema.MAX_BODIES` bodies;
+* a motor drives wheelsets only (bodies of ``kind = "wheelset"``), and a wheelset is
+  driven by at most one motor;
+* a section gives ``length_m`` or ``angle_deg`` (with a constant ``radius_m``), and
+  ``radius_m`` or ``radius_start_m``/``radius_end_m``, never both; a radius is at least
+  :data:`~rail_ocp.scenario.schema.MIN_RADIUS_M`, ``"inf"`` is straight track;
+* ``route.smoothing_length_m`` is at most the shortest section;
+* speed limits may be listed in any order; they start at 0, lie before the route's end
+  and at distinct positions;
+* ``[finish]`` gives ``section`` or ``position_m``, not both, and lies after the start.
 """
 
 from __future__ import annotations
@@ -13,120 +30,63 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-__all__ = ["load_route", "load_train", "parse_route", "parse_train"]
+__all__ = ["check_journey", "load_route", "load_train", "parse_route", "parse_train", "read_toml", "resolve"]
 
 
+from rail_ocp.scenario.names import did_you_mean
+from rail_ocp.scenario.schema import MAX_BODIES, MAX_ROUTE_LENGTH_M, RouteFile, TrainFile, validate
 from rail_ocp.scenario.shipped import known_routes, known_trains, scenario_dir
 from rail_ocp.scenario.types import Body, Link, Motor, Route, ScenarioError, Train, Vehicle
 
 # --------------------------------------------------------------------------- locating
 
 
-def _resolve(name_or_path: str | Path, kind: str, known: list[str]) -> Path:
+def resolve(name_or_path: str | Path, kind: str) -> Path:
+    """The file of a shipped scenario (by name) or of a path.
+
+    Parameters
+    ----------
+    name_or_path
+        A shipped name (``"test"``) or a path (anything ending in ``.toml``, holding a
+        ``/``, or naming an existing file).
+    kind
+        ``"train"`` or ``"route"``.
+    """
     text = str(name_or_path)
     path = Path(text)
     if path.suffix == ".toml" or path.exists() or "/" in text:
         if not path.is_file():
             raise ScenarioError(path, kind, "file not found")
         return path
+    known = known_trains() if kind == "train" else known_routes()
     candidate = scenario_dir() / f"{kind}s" / f"{text}.toml"
-    if not candidate.is_file():
-        raise ScenarioError(text, kind, f"unknown {kind} '{text}'; known {kind}s: {', '.join(known)}")
+    if text not in known or not candidate.is_file():
+        raise ScenarioError(
+            text,
+            kind,
+            f"unknown {kind} '{text}'{did_you_mean(text, known)}; known {kind}s: {', '.join(known)}",
+        )
     return candidate
 
 
-def _read_toml(path: Path, kind: str) -> dict[str, Any]:
+def read_toml(path: Path, kind: str) -> dict[str, Any]:
+    """The parsed TOML of ``path``; every failure is a :class:`ScenarioError`."""
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, kind, f"not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(path, kind, f"not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise ScenarioError(path, kind, f"not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(path, kind, "not valid TOML (nested too deeply)") from None
     except OSError as exc:
         raise ScenarioError(path, kind, f"cannot read file ({exc.strerror})") from None
 
 
-class _Fields:
-    """Typed access to a TOML table that reports the dotted field name on error."""
-
-    def __init__(self, source: Path | str, table: Any, prefix: str) -> None:
-        self.source = source
-        self.prefix = prefix
-        if not isinstance(table, dict):
-            raise ScenarioError(source, prefix, f"expected a table, got {type(table).__name__}")
-        self.table = table
-
-    def _name(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix else key
-
-    def error(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(self.source, self._name(key), message)
-
-    def has(self, key: str) -> bool:
-        return key in self.table
-
-    def number(
-        self,
-        key: str,
-        default: float | None = None,
-        *,
-        positive: bool = False,
-        nonnegative: bool = False,
-    ) -> float:
-        if key not in self.table:
-            if default is None:
-                raise self.error(key, "missing; expected a number")
-            return default
-        value = self.table[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(key, f"expected a finite number, got {value!r}")
-        if positive and value <= 0:
-            raise self.error(key, f"expected a positive number, got {value!r}")
-        if nonnegative and value < 0:
-            raise self.error(key, f"expected a number >= 0, got {value!r}")
-        return value
-
-    def string(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
-        if key not in self.table:
-            if default is None:
-                raise self.error(key, "missing; expected a string")
-            return default
-        value = self.table[key]
-        if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {value!r}")
-        if choices and value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def boolean(self, key: str, default: bool) -> bool:
-        value = self.table.get(key, default)
-        if not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {value!r}")
-        return value
-
-    def sub(self, key: str, required: bool = True) -> _Fields:
-        if key not in self.table:
-            if required:
-                raise self.error(key, "missing table")
-            return _Fields(self.source, {}, self._name(key))
-        return _Fields(self.source, self.table[key], self._name(key))
-
-    def array(self, key: str, required: bool = True) -> list[_Fields]:
-        if key not in self.table:
-            if required:
-                raise self.error(key, "missing; expected an array of tables")
-            return []
-        value = self.table[key]
-        if not isinstance(value, list) or not value:
-            raise self.error(key, "expected a non-empty array of tables")
-        return [_Fields(self.source, v, f"{self._name(key)}[{i}]") for i, v in enumerate(value)]
-
-
 # --------------------------------------------------------------------------- trains
-
-_KINDS = ("wheelset", "bogie", "carbody")
 
 
 def load_train(name_or_path: str | Path) -> Train:
@@ -137,173 +97,229 @@ def load_train(name_or_path: str | Path) -> Train:
     name_or_path
         Name of a shipped train (see :func:`known_trains`) or path to a TOML file.
     """
-    path = _resolve(name_or_path, "train", known_trains())
-    return parse_train(_read_toml(path, "train"), path)
+    path = resolve(name_or_path, "train")
+    return parse_train(read_toml(path, "train"), path)
 
 
 def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
     """Build a :class:`Train` from the parsed TOML of a train file."""
-    root = _Fields(source, data, "")
-    head = root.sub("train")
-    controller = root.sub("controller", required=False)
-    resistance = root.sub("resistance", required=False)
-    coupler = root.sub("coupler")
-    vehicle_types = root.sub("vehicles")
-
+    spec = validate(TrainFile, data, source, "train")
+    err = _raiser(source)
+    _check_size(spec, source)
     bodies: list[Body] = []
     links: list[Link] = []
     motors: list[Motor] = []
     vehicles: list[Vehicle] = []
     front_m = 0.0
     previous_rear: str | None = None
-    gap_m = coupler.number("gap_m", 0.0, nonnegative=True)
+    for vtype, vt in spec.vehicles.items():
+        _check_vehicle_type(vt, f"vehicles.{vtype}", err)
 
-    for entry in root.array("consist"):
-        vtype = entry.string("vehicle")
-        if vtype not in vehicle_types.table:
-            raise entry.error(
-                "vehicle", f"unknown vehicle type {vtype!r}; defined: {', '.join(vehicle_types.table)}"
+    for i, entry in enumerate(spec.consist):
+        if entry.vehicle not in spec.vehicles:
+            raise err(
+                f"consist[{i}].vehicle",
+                f"unknown vehicle type {entry.vehicle!r}{did_you_mean(entry.vehicle, spec.vehicles)}; "
+                f"defined: {', '.join(spec.vehicles)}",
             )
-        count = int(entry.number("count", 1.0, positive=True))
-        base = entry.string("name", vtype)
-        vt = vehicle_types.sub(vtype)
-        length = vt.number("length_m", positive=True)
-        davis = vt.sub("davis")
-        local_bodies = vt.array("bodies")
-        local_names = [b.string("name") for b in local_bodies]
-        for j, bf in enumerate(local_bodies):
-            if local_names.count(local_names[j]) > 1:
-                raise bf.error("name", f"duplicate body name {local_names[j]!r}")
-        for copy in range(count):
-            vname = base if count == 1 else f"{base}{copy + 1}"
-
-            def full(
-                local: str,
-                fields: _Fields,
-                key: str,
-                vname: str = vname,
-                local_names: list[str] = local_names,
-            ) -> str:
-                if local not in local_names:
-                    raise fields.error(key, f"unknown body {local!r}; bodies: {', '.join(local_names)}")
-                return f"{vname}.{local}"
-
+        vt = spec.vehicles[entry.vehicle]
+        base = entry.name or entry.vehicle
+        for copy in range(entry.count):
+            vname = base if entry.count == 1 else f"{base}{copy + 1}"
             names = []
-            for bf in local_bodies:
-                kind = bf.string("kind", choices=_KINDS)
-                pos = bf.number("position_m", nonnegative=True)
-                if pos > length:
-                    raise bf.error("position_m", f"{pos} lies beyond the vehicle length {length}")
+            for bf in vt.bodies:
                 body = Body(
-                    name=f"{vname}.{bf.string('name')}",
+                    name=f"{vname}.{bf.name}",
                     vehicle=vname,
-                    kind=kind,
-                    mass_kg=bf.number("mass_kg", positive=True),
-                    yaw_inertia_kgm2=bf.number("yaw_inertia_kgm2", positive=True),
-                    offset_m=front_m + pos,
-                    guided=bf.boolean("guided", kind == "wheelset"),
+                    kind=bf.kind,
+                    mass_kg=bf.mass_kg,
+                    yaw_inertia_kgm2=bf.yaw_inertia_kgm2,
+                    offset_m=front_m + bf.position_m,
+                    guided=bf.kind == "wheelset" if bf.guided is None else bf.guided,
                 )
                 bodies.append(body)
                 names.append(body.name)
-            for lf in vt.array("links", required=False):
-                pair = lf.table.get("bodies")
-                if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(p, str) for p in pair)):
-                    raise lf.error("bodies", "expected two body names")
-                a, b = (full(p, lf, "bodies") for p in pair)
-                links.append(_link(lf, a, b, "suspension"))
-            for mf in vt.array("motors", required=False):
-                ws = mf.table.get("wheelsets")
-                if not (isinstance(ws, list) and ws):
-                    raise mf.error("wheelsets", "expected a list of wheelset names")
-                motors.append(
-                    Motor(
-                        name=f"{vname}.{mf.string('name')}",
-                        wheelsets=tuple(full(w, mf, "wheelsets") for w in ws),
-                        resistance_ohm=mf.number("resistance_ohm", positive=True),
-                        inductance_H=mf.number("inductance_H", positive=True),
-                        back_emf_V_per_rad_per_s=mf.number("back_emf_V_per_rad_per_s", positive=True),
-                        torque_Nm_per_A=mf.number("torque_Nm_per_A", positive=True),
-                        gear_ratio=mf.number("gear_ratio", positive=True),
-                        wheel_diameter_m=mf.number("wheel_diameter_m", positive=True),
+            for lf in vt.links:
+                a, b = (f"{vname}.{p}" for p in lf.bodies)
+                links.append(
+                    Link(
+                        name=f"{a}-{b}",
+                        leading=a,
+                        trailing=b,
+                        k_N_per_m=lf.k_N_per_m,
+                        c_Ns_per_m=lf.c_Ns_per_m,
+                        k_psi_Nm_per_rad=lf.k_psi_Nm_per_rad,
+                        c_psi_Nms_per_rad=lf.c_psi_Nms_per_rad,
+                        kind="suspension",
                     )
                 )
-            front_body = full(vt.string("front_body"), vt, "front_body")
+            for mf in vt.motors:
+                motors.append(
+                    Motor(
+                        name=f"{vname}.{mf.name}",
+                        wheelsets=tuple(f"{vname}.{w}" for w in mf.wheelsets),
+                        resistance_ohm=mf.resistance_ohm,
+                        inductance_H=mf.inductance_H,
+                        back_emf_V_per_rad_per_s=mf.back_emf_V_per_rad_per_s,
+                        torque_Nm_per_A=mf.torque_Nm_per_A,
+                        gear_ratio=mf.gear_ratio,
+                        wheel_diameter_m=mf.wheel_diameter_m,
+                    )
+                )
+            front_body = f"{vname}.{vt.front_body}"
             if previous_rear is not None:
+                for key in ("k_N_per_m", "c_Ns_per_m"):
+                    if getattr(spec.coupler, key) is None:
+                        raise err(f"coupler.{key}", "missing; the consist has more than one vehicle")
                 links.append(
                     Link(
                         name=f"coupler_{previous_rear.split('.')[0]}_{vname}",
                         leading=previous_rear,
                         trailing=front_body,
-                        k_N_per_m=coupler.number("k_N_per_m", positive=True),
-                        c_Ns_per_m=coupler.number("c_Ns_per_m", nonnegative=True),
+                        k_N_per_m=float(spec.coupler.k_N_per_m or 0.0),
+                        c_Ns_per_m=float(spec.coupler.c_Ns_per_m or 0.0),
                         kind="coupler",
                     )
                 )
-            previous_rear = full(vt.string("rear_body"), vt, "rear_body")
+            previous_rear = f"{vname}.{vt.rear_body}"
             vehicles.append(
                 Vehicle(
                     name=vname,
-                    type=vtype,
+                    type=entry.vehicle,
                     bodies=tuple(names),
-                    davis_a_N=davis.number("a_N", nonnegative=True),
-                    davis_b_Ns_per_m=davis.number("b_Ns_per_m", nonnegative=True),
-                    davis_c_Ns2_per_m2=davis.number("c_Ns2_per_m2", nonnegative=True),
-                    length_m=length,
+                    davis_a_N=vt.davis.a_N,
+                    davis_b_Ns_per_m=vt.davis.b_Ns_per_m,
+                    davis_c_Ns2_per_m2=vt.davis.c_Ns2_per_m2,
+                    length_m=vt.length_m,
                 )
             )
-            front_m += length + gap_m
+            front_m += vt.length_m + spec.coupler.gap_m
 
     names = [b.name for b in bodies]
-    reference = head.string("reference_body", names[0])
-    if reference not in names:
-        raise head.error("reference_body", f"unknown body {reference!r}; bodies: {', '.join(names)}")
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise err(
+                "consist", f"two bodies are called {name!r}; give the [[consist]] entries distinct names"
+            )
+        seen.add(name)
+    reference = spec.train.reference_body or names[0]
+    if reference not in seen:
+        raise err(
+            "train.reference_body",
+            f"unknown body {reference!r}{did_you_mean(reference, names)}; bodies: {', '.join(names)}",
+        )
     _check_connected(source, names, links)
-    vmin = controller.number("voltage_min_V", 0.0)
-    vmax = controller.number("voltage_max_V", 20.0)
-    if vmax <= vmin:
-        raise controller.error("voltage_max_V", f"must exceed voltage_min_V ({vmin}), got {vmax}")
-    brakes = root.sub("brakes", required=False)
+    ctl = spec.controller
+    if ctl.voltage_max_V <= ctl.voltage_min_V:
+        raise err(
+            "controller.voltage_max_V",
+            f"must exceed voltage_min_V ({ctl.voltage_min_V}), got {ctl.voltage_max_V}",
+        )
     mass = sum(b.mass_kg for b in bodies)
-    if brakes.has("max_force_N") and brakes.has("max_deceleration_mps2"):
-        raise brakes.error("max_force_N", "give max_force_N or max_deceleration_mps2, not both")
-    brake_force = brakes.number("max_force_N", 0.0, nonnegative=True)
-    if brakes.has("max_deceleration_mps2"):
-        brake_force = mass * brakes.number("max_deceleration_mps2", positive=True)
+    brakes = spec.brakes
+    if brakes.max_force_N is not None and brakes.max_deceleration_mps2 is not None:
+        raise err("brakes.max_force_N", "give max_force_N or max_deceleration_mps2, not both")
+    brake_force = brakes.max_force_N or 0.0
+    if brakes.max_deceleration_mps2 is not None:
+        brake_force = mass * brakes.max_deceleration_mps2
     return Train(
-        name=head.string("name", Path(str(source)).stem),
+        name=spec.train.name or _stem_name(source),
         bodies=tuple(bodies),
         links=tuple(links),
         motors=tuple(motors),
         vehicles=tuple(vehicles),
         reference_body=reference,
-        voltage_min_V=vmin,
-        voltage_max_V=vmax,
-        gravity_mps2=head.number("gravity_mps2", 9.81, positive=True),
-        sign_speed_mps=resistance.number("sign_speed_mps", 0.01, positive=True),
-        curving_coefficient_m=resistance.number("curving_coefficient_m", 0.0, nonnegative=True),
-        rectifier=controller.boolean("rectifier", False),
-        current_max_A=controller.number("current_max_A", positive=True)
-        if controller.has("current_max_A")
-        else None,
-        power_max_W=controller.number("power_max_W", positive=True)
-        if controller.has("power_max_W")
-        else None,
+        voltage_min_V=ctl.voltage_min_V,
+        voltage_max_V=ctl.voltage_max_V,
+        gravity_mps2=spec.train.gravity_mps2,
+        sign_speed_mps=spec.resistance.sign_speed_mps,
+        curving_coefficient_m=spec.resistance.curving_coefficient_m,
+        rectifier=ctl.rectifier,
+        current_max_A=ctl.current_max_A,
+        power_max_W=ctl.power_max_W,
         brake_max_force_N=brake_force,
         source=str(source),
     )
 
 
-def _link(lf: _Fields, leading: str, trailing: str, kind: str) -> Link:
-    return Link(
-        name=f"{leading}-{trailing}",
-        leading=leading,
-        trailing=trailing,
-        k_N_per_m=lf.number("k_N_per_m", positive=True),
-        c_Ns_per_m=lf.number("c_Ns_per_m", nonnegative=True),
-        k_psi_Nm_per_rad=lf.number("k_psi_Nm_per_rad", 0.0, nonnegative=True),
-        c_psi_Nms_per_rad=lf.number("c_psi_Nms_per_rad", 0.0, nonnegative=True),
-        kind=kind,
-    )
+def _raiser(source: Path | str) -> Any:
+    def error(field_name: str, message: str) -> ScenarioError:
+        return ScenarioError(source, field_name, message)
+
+    return error
+
+
+def _stem_name(source: Path | str) -> str:
+    """The file's stem as a name, reduced to the safe characters."""
+    stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in Path(str(source)).stem)
+    return stem.lstrip("_-")[:64] or "scenario"
+
+
+def _check_size(spec: TrainFile, source: Path | str) -> None:
+    """Refuse a train of more than MAX_BODIES bodies before building any of it."""
+    counts = [
+        e.count * len(spec.vehicles[e.vehicle].bodies) if e.vehicle in spec.vehicles else 0
+        for e in spec.consist
+    ]
+    total = sum(counts)
+    if total > MAX_BODIES:
+        worst = max(range(len(counts)), key=counts.__getitem__)
+        motors = sum(
+            e.count * len(spec.vehicles[e.vehicle].motors) for e in spec.consist if e.vehicle in spec.vehicles
+        )
+        raise ScenarioError(
+            source,
+            f"consist[{worst}].count",
+            f"the train would have {_count(total)} bodies (about {_count(4 * total + motors)} states); "
+            f"at most {MAX_BODIES} bodies are accepted",
+        )
+
+
+def _count(n: int) -> str:
+    return str(n) if n < 10**9 else f"{float(n):.3g}"
+
+
+def _check_vehicle_type(vt: Any, where: str, err: Any) -> None:
+    """Names inside one vehicle type: bodies distinct, links, motors and ends name bodies."""
+    kinds: dict[str, str] = {}
+    for j, bf in enumerate(vt.bodies):
+        if bf.name in kinds:
+            raise err(f"{where}.bodies[{j}].name", f"duplicate body name {bf.name!r}")
+        kinds[bf.name] = bf.kind
+        if bf.position_m > vt.length_m:
+            raise err(
+                f"{where}.bodies[{j}].position_m",
+                f"{bf.position_m} lies beyond the vehicle length {vt.length_m}",
+            )
+
+    def known(name: str, field_name: str) -> None:
+        if name not in kinds:
+            raise err(
+                field_name, f"unknown body {name!r}{did_you_mean(name, kinds)}; bodies: {', '.join(kinds)}"
+            )
+
+    for j, lf in enumerate(vt.links):
+        for p in lf.bodies:
+            known(p, f"{where}.links[{j}].bodies")
+        if lf.bodies[0] == lf.bodies[1]:
+            raise err(f"{where}.links[{j}].bodies", f"links {lf.bodies[0]!r} to itself")
+    driven: dict[str, str] = {}
+    motor_names: set[str] = set()
+    for j, mf in enumerate(vt.motors):
+        field_name = f"{where}.motors[{j}].wheelsets"
+        if mf.name in motor_names:
+            raise err(f"{where}.motors[{j}].name", f"duplicate motor name {mf.name!r}")
+        motor_names.add(mf.name)
+        for w in mf.wheelsets:
+            known(w, field_name)
+            if kinds[w] != "wheelset":
+                raise err(field_name, f"{w!r} is a {kinds[w]}; a motor drives wheelsets only")
+            if w in driven:
+                raise err(field_name, f"wheelset {w!r} is driven by {driven[w]!r} already")
+            driven[w] = mf.name
+    known(vt.front_body, f"{where}.front_body")
+    known(vt.rear_body, f"{where}.rear_body")
 
 
 def _check_connected(source: Path | str, names: list[str], links: list[Link]) -> None:
@@ -340,99 +356,143 @@ def load_route(name_or_path: str | Path) -> Route:
         from rail_ocp.scenario.ttobench import load_ttobench
 
         return load_ttobench(text)
-    path = _resolve(name_or_path, "route", known_routes())
-    return parse_route(_read_toml(path, "route"), path)
-
-
-def _gradient(fields: _Fields, key: str) -> float:
-    value = fields.table.get(key, 0.0)
-    if isinstance(value, str):
-        try:
-            num, den = value.split("/")
-            value = float(num) / float(den)
-        except (ValueError, ZeroDivisionError):
-            raise fields.error(key, f"expected a number or a ratio like '1/60', got {value!r}") from None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise fields.error(key, f"expected a number or a ratio like '1/60', got {value!r}")
-    if abs(value) > 0.2:
-        raise fields.error(key, f"gradient {value} is steeper than 1 in 5; give rise over run")
-    return float(value)
-
-
-def _curvature(fields: _Fields, key: str, sign: float) -> float:
-    if key not in fields.table:
-        return 0.0
-    value = fields.table[key]
-    if value in ("inf", "infinity"):
-        return 0.0
-    r = fields.number(key, positive=True)
-    return sign / r
+    path = resolve(name_or_path, "route")
+    return parse_route(read_toml(path, "route"), path)
 
 
 def parse_route(data: dict[str, Any], source: Path | str = "<route>") -> Route:
     """Build a :class:`Route` from the parsed TOML of a route file (a list of sections)."""
-    root = _Fields(source, data, "")
-    head = root.sub("route")
+    spec = validate(RouteFile, data, source, "route")
+    err = _raiser(source)
     s = 0.0
     gradients: list[tuple[float, float]] = []
     curvatures: list[tuple[float, float, float]] = []
     sections: list[tuple[str, float, float]] = []
-    for i, sec in enumerate(root.array("sections")):
-        name = sec.string("name", f"section{i + 1}")
-        sign = {"left": 1.0, "right": -1.0}[sec.string("direction", "left", ("left", "right"))]
-        if sec.has("radius_m"):
-            k0 = k1 = _curvature(sec, "radius_m", sign)
+    for i, sec in enumerate(spec.sections):
+        where = f"sections[{i}]"
+        name = sec.name or f"section{i + 1}"
+        if any(n == name for n, _, _ in sections):
+            raise err(f"{where}.name", f"duplicate section name {name!r}")
+        sign = 1.0 if sec.direction == "left" else -1.0
+        if sec.radius_m is not None and (sec.radius_start_m is not None or sec.radius_end_m is not None):
+            key = "radius_start_m" if sec.radius_start_m is not None else "radius_end_m"
+            raise err(f"{where}.{key}", "give radius_m or radius_start_m/radius_end_m, not both")
+        if sec.radius_m is not None:
+            k0 = k1 = sign / sec.radius_m
         else:
-            k0 = _curvature(sec, "radius_start_m", sign)
-            k1 = _curvature(sec, "radius_end_m", sign)
-        if sec.has("length_m"):
-            length = sec.number("length_m", positive=True)
-        elif sec.has("angle_deg"):
+            k0 = sign / sec.radius_start_m if sec.radius_start_m is not None else 0.0
+            k1 = sign / sec.radius_end_m if sec.radius_end_m is not None else 0.0
+        if sec.length_m is not None and sec.angle_deg is not None:
+            raise err(f"{where}.angle_deg", "give length_m or angle_deg, not both")
+        if sec.length_m is not None:
+            length = sec.length_m
+        elif sec.angle_deg is not None:
             if k0 == 0.0 or k0 != k1:
-                raise sec.error("angle_deg", "needs a constant radius_m; give length_m otherwise")
-            length = math.radians(sec.number("angle_deg", positive=True)) / abs(k0)
+                raise err(f"{where}.angle_deg", "needs a constant radius_m; give length_m otherwise")
+            length = math.radians(sec.angle_deg) / abs(k0)
         else:
-            raise sec.error("length_m", "missing; expected length_m (or angle_deg with radius_m)")
-        gradients.append((s, _gradient(sec, "gradient")))
+            raise err(f"{where}.length_m", "missing; expected length_m (or angle_deg with radius_m)")
+        gradients.append((s, sec.gradient))
         curvatures.append((s, k0, k1))
         sections.append((name, s, s + length))
         s += length
+        if s > MAX_ROUTE_LENGTH_M:
+            raise err(
+                f"{where}.length_m", f"the route would be {s:.4g} m long; at most {MAX_ROUTE_LENGTH_M:g} m"
+            )
 
-    limits = []
-    for lf in root.array("speed_limits"):
-        limits.append((lf.number("position_m", nonnegative=True), lf.number("speed_mps", positive=True)))
-    limits.sort()
+    smoothing = spec.route.smoothing_length_m
+    shortest = min(sections, key=lambda sec: sec[2] - sec[1])
+    if smoothing > shortest[2] - shortest[1]:
+        raise err(
+            "route.smoothing_length_m",
+            f"{smoothing} m is longer than section {shortest[0]!r} ({shortest[2] - shortest[1]:.6g} m)",
+        )
+
+    order = sorted(range(len(spec.speed_limits)), key=lambda j: spec.speed_limits[j].position_m)
+    limits: list[tuple[float, float]] = []
+    for j in order:
+        lim = spec.speed_limits[j]
+        if lim.position_m >= s:
+            raise err(
+                f"speed_limits[{j}].position_m", f"{lim.position_m} lies at or past the route end {s:.6g}"
+            )
+        if limits and limits[-1][0] == lim.position_m:
+            raise err(f"speed_limits[{j}].position_m", f"a second speed limit at {lim.position_m}")
+        limits.append((lim.position_m, lim.speed_mps))
     if limits[0][0] != 0.0:
-        raise ScenarioError(source, "speed_limits[0].position_m", "the first speed limit must start at 0")
+        raise err("speed_limits[0].position_m", "the first speed limit must start at 0")
 
-    start = root.sub("start", required=False)
-    finish = root.sub("finish", required=False)
+    finish = spec.finish
     finish_pos: float | None = None
-    if finish.has("section"):
-        wanted = finish.string("section")
+    if finish.section is not None and finish.position_m is not None:
+        raise err("finish.position_m", "give finish.section or finish.position_m, not both")
+    if finish.section is not None:
         ends = {n: e for n, _, e in sections}
-        if wanted not in ends:
-            raise finish.error("section", f"unknown section {wanted!r}; sections: {', '.join(ends)}")
-        finish_pos = ends[wanted]
-    elif finish.has("position_m"):
-        finish_pos = finish.number("position_m", positive=True)
+        if finish.section not in ends:
+            raise err(
+                "finish.section",
+                f"unknown section {finish.section!r}{did_you_mean(finish.section, ends)}; sections: {', '.join(ends)}",
+            )
+        finish_pos = ends[finish.section]
+    elif finish.position_m is not None:
+        finish_pos = finish.position_m
     if finish_pos is not None and finish_pos > s:
-        raise finish.error("position_m", f"{finish_pos} lies beyond the route end {s}")
+        raise err("finish.position_m", f"{finish_pos} lies beyond the route end {s}")
+    start = spec.start.rear_position_m
+    end = s if finish_pos is None else finish_pos
+    if start >= end:
+        raise err("start.rear_position_m", f"{start} lies at or past the finish at {end:.6g} m")
 
     return Route(
-        name=head.string("name", Path(str(source)).stem),
+        name=spec.route.name or _stem_name(source),
         length_m=s,
         gradients=_merge(gradients),
         curvatures=tuple(curvatures),
         speed_limits_mps=tuple(limits),
         sections=tuple(sections),
         stops_m=(0.0, s),
-        smoothing_length_m=head.number("smoothing_length_m", 0.05, positive=True),
-        start_rear_position_m=start.number("rear_position_m", 0.0, nonnegative=True),
+        smoothing_length_m=smoothing,
+        start_rear_position_m=start,
         finish_position_m=finish_pos,
-        finish_body=finish.string("body", "rear", ("rear", "front")),
+        finish_body=finish.body,
         source=str(source),
     )
+
+
+def check_journey(train: Train, route: Route) -> float:
+    """The distance the finish body travels; a :class:`ScenarioError` if there is none.
+
+    The train starts with its rear at ``route.start_rear_position_m`` and its front one
+    train length ahead; the journey ends when the finish body (rear or front) reaches
+    the finish. A route too short for the train, or a start at or past the finish,
+    would give an empty simulation.
+
+    Parameters
+    ----------
+    train, route
+        The scenario about to be modelled.
+
+    Returns
+    -------
+    float
+        The journey's length in metres (> 0).
+    """
+    finish = route.length_m if route.finish_position_m is None else route.finish_position_m
+    rear = route.start_rear_position_m
+    front = rear + train.length_m
+    start = front if route.finish_body == "front" else rear
+    field_name = "finish.position_m" if route.finish_body == "rear" else "stops"
+    needed = (front if route.finish_body == "front" else rear) - (finish - route.length_m)
+    if front > route.length_m or not finish > start:
+        raise ScenarioError(
+            route.source or route.name,
+            field_name,
+            f"the train ({train.length_m:.6g} m long, its rear at {rear:.6g} m) needs a route longer than "
+            f"{max(front, needed):.6g} m to reach the finish with its {route.finish_body}; "
+            f"this one is {route.length_m:.6g} m long, finish at {finish:.6g} m",
+        )
+    return finish - start
 
 
 def _merge(profile: list[tuple[float, float]]) -> tuple[tuple[float, float], ...]:

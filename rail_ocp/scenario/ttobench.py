@@ -39,10 +39,13 @@ import json
 import logging
 import math
 import re
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from rail_ocp.io.files import write_atomic
+from rail_ocp.scenario.names import did_you_mean
+from rail_ocp.scenario.schema import MAX_GRADIENT, MAX_ROUTE_LENGTH_M, TrackFile, validate
 from rail_ocp.scenario.shipped import scenario_dir
 from rail_ocp.scenario.types import Route, ScenarioError
 
@@ -66,35 +69,18 @@ LIBRARY_VERSION = "TTOBench v1.2"
 
 PREFIX = "ttobench:"
 
-_MAX_GRADIENT = 0.2  # the same sanity limit as the TOML routes: 1 in 5
-
 # Conversion factors into SI units, per quantity.
 _LENGTH_UNITS = {"m": 1.0, "km": 1000.0}
 _SPEED_UNITS = {"km/h": 1.0 / 3.6, "m/s": 1.0}
 _SLOPE_UNITS = {"permil": 1e-3, "‰": 1e-3, "percent": 1e-2, "%": 1e-2}
-
-# For each field: the keys of its "units" table and the units each key accepts.
-_PROFILE_UNITS: dict[str, dict[str, dict[str, float]]] = {
-    "speed limits": {"position": _LENGTH_UNITS, "velocity": _SPEED_UNITS},
-    "gradients": {"position": _LENGTH_UNITS, "slope": _SLOPE_UNITS},
-    "curvatures": {
-        "position": _LENGTH_UNITS,
-        "radius at start": _LENGTH_UNITS,
-        "radius at end": _LENGTH_UNITS,
-    },
+# Per column of a profile (the field names of the schema's unit models).
+_UNIT_FACTORS = {
+    "position": _LENGTH_UNITS,
+    "velocity": _SPEED_UNITS,
+    "slope": _SLOPE_UNITS,
+    "radius_at_start": _LENGTH_UNITS,
+    "radius_at_end": _LENGTH_UNITS,
 }
-# The unit assumed when a file gives none: the TTOBench convention.
-_DEFAULT_UNITS = {
-    "position": "m",
-    "velocity": "km/h",
-    "slope": "permil",
-    "radius at start": "m",
-    "radius at end": "m",
-}
-
-_INFINITY = ("infinity", "+infinity", "inf", "+inf")
-_ID_PATTERN = re.compile(r"^[A-Za-z0-9_]+$")
-
 
 # --------------------------------------------------------------------------- locating
 
@@ -116,7 +102,9 @@ def _resolve(spec: str | Path) -> Path:
         known = known_ttobench()
         if track_id not in known:
             raise ScenarioError(
-                text, "route", f"unknown TTOBench track {track_id!r}; known: {', '.join(known)}"
+                text,
+                "route",
+                f"unknown TTOBench track {track_id!r}{did_you_mean(track_id, known)}; known: {', '.join(known)}",
             )
         return ttobench_dir() / f"{track_id}.json"
     path = Path(text)
@@ -153,8 +141,10 @@ def load_ttobench(spec: str | Path, *, smoothing_length_m: float = DEFAULT_SMOOT
     path = _resolve(spec)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError, or an integer of > 4300 digits
         raise ScenarioError(path, "route", f"not valid JSON ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(path, "route", "not valid JSON (nested too deeply)") from None
     except OSError as exc:
         raise ScenarioError(path, "route", f"cannot read file ({exc.strerror})") from None
     return parse_ttobench(data, path, smoothing_length_m=smoothing_length_m)
@@ -175,53 +165,53 @@ def parse_ttobench(
     source
         Where it came from, for error messages and ``Route.source``.
     smoothing_length_m
-        Width of the C2 smoothing of every profile breakpoint.
+        Width of the C2 smoothing of every profile breakpoint; at most the shortest
+        stop-to-stop interval.
 
     Raises
     ------
     ScenarioError
-        If a field is missing or violates the rules of the TTOBench README.
+        If a field is missing or violates the rules of the TTOBench README; unknown keys
+        are refused (see :mod:`rail_ocp.scenario.schema`).
     """
-    if not isinstance(data, dict):
-        raise ScenarioError(source, "route", f"expected a JSON object, got {type(data).__name__}")
-    if not (isinstance(smoothing_length_m, int | float) and smoothing_length_m > 0):
+    if (
+        isinstance(smoothing_length_m, bool)
+        or not isinstance(smoothing_length_m, int | float)
+        or not 0 < smoothing_length_m < math.inf
+    ):
         raise ScenarioError(
             source, "smoothing_length_m", f"expected a positive number, got {smoothing_length_m!r}"
         )
+    spec = validate(TrackFile, data, source, "route")
+    if spec.metadata.library_version is None:
+        logger.warning("%s: metadata has no 'library version'", source)
 
-    track_id = _metadata(data, source)
-    stops = _stops(data, source)
+    stops = _stops(spec.stops, source, smoothing_length_m)
     length_m = stops[-1]
-    altitude_m = _altitude(data, source)
+    altitude_m = 0.0 if spec.altitude is None else _LENGTH_UNITS[spec.altitude.unit] * spec.altitude.value
 
-    limits = _profile(data, source, "speed limits", 2, length_m, required=True)
-    speed_limits: list[tuple[float, float]] = []
-    for i, (pos, v) in enumerate(limits):
-        if not v > 0.0:
-            raise ScenarioError(
-                source, f"speed limits.values[{i}][1]", f"expected a positive speed, got {v!r}"
-            )
-        speed_limits.append((pos, v))
-
-    gradients: list[tuple[float, float]] = []
-    for i, (pos, g) in enumerate(_profile(data, source, "gradients", 2, length_m)):
-        if abs(g) > _MAX_GRADIENT:
-            raise ScenarioError(
-                source, f"gradients.values[{i}][1]", f"gradient {g} is steeper than 1 in 5 (200 permil)"
-            )
-        gradients.append((pos, g))
-    if not gradients:
-        gradients = [(0.0, 0.0)]
-
-    curvatures: list[tuple[float, float, float]] = []
-    for pos, k0, k1 in _profile(data, source, "curvatures", 3, length_m):
-        curvatures.append((pos, k0, k1))
-    if not curvatures:
-        curvatures = [(0.0, 0.0, 0.0)]
+    speed_limits = _si_rows(source, "speed limits", spec.speed_limits, length_m)
+    _check_values(
+        source, "speed limits", speed_limits, lambda v: v > 0.0, "expected a positive speed, got {:g} m/s"
+    )
+    gradients = [(0.0, 0.0)]
+    if spec.gradients is not None:
+        gradients = _si_rows(source, "gradients", spec.gradients, length_m)
+        _check_values(
+            source,
+            "gradients",
+            gradients,
+            lambda g: abs(g) <= MAX_GRADIENT,
+            "gradient {:g} is steeper than 1 in 5 (200 permil)",
+        )
+    curvatures = [(0.0, 0.0, 0.0)]
+    if spec.curvatures is not None:
+        radii = _si_rows(source, "curvatures", spec.curvatures, length_m)
+        curvatures = [(pos, _curvature(r0), _curvature(r1)) for pos, r0, r1 in radii]
 
     sections = tuple((f"stop{i}-stop{i + 1}", a, b) for i, (a, b) in enumerate(itertools.pairwise(stops)))
     route = Route(
-        name=track_id,
+        name=spec.metadata.id,
         length_m=length_m,
         gradients=tuple(gradients),
         curvatures=tuple(curvatures),
@@ -237,7 +227,7 @@ def parse_ttobench(
     )
     logger.debug(
         "TTOBench track %s: %.1f m, %d stops, %d speed limits, %d gradients, %d curvatures",
-        track_id,
+        spec.metadata.id,
         length_m,
         len(stops),
         len(speed_limits),
@@ -247,168 +237,87 @@ def parse_ttobench(
     return route
 
 
-def _number(source: str | Path, field_name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ScenarioError(source, field_name, f"expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _table(data: dict[str, Any], source: str | Path, key: str) -> dict[str, Any]:
-    table = data[key]
-    if not isinstance(table, dict):
-        raise ScenarioError(source, key, f"expected a JSON object, got {table!r}")
-    return table
-
-
-def _metadata(data: dict[str, Any], source: str | Path) -> str:
-    if "metadata" not in data:
-        raise ScenarioError(source, "metadata", "missing; expected an object with at least 'id'")
-    meta = _table(data, source, "metadata")
-    track_id = meta.get("id")
-    if not isinstance(track_id, str) or not track_id.strip():
-        got = "missing" if "id" not in meta else f"got {track_id!r}"
-        raise ScenarioError(
-            source, "metadata.id", f"{got}; expected a non-empty string identifying the track"
-        )
-    if not _ID_PATTERN.match(track_id):
-        logger.warning(
-            "%s: metadata.id %r should hold only letters, digits and underscores", source, track_id
-        )
-    if "library version" not in meta:
-        logger.warning("%s: metadata has no 'library version'", source)
-    return track_id
-
-
-def _unit(source: str | Path, field_name: str, value: Any, table: dict[str, float]) -> float:
-    if value not in table:
-        raise ScenarioError(source, field_name, f"unknown unit {value!r}; expected one of {', '.join(table)}")
-    return table[value]
-
-
-def _scalar_unit(table: dict[str, Any], source: str | Path, key: str) -> float:
-    """Factor to metres of the ``unit`` entry of ``stops`` or ``altitude``."""
-    return _unit(source, f"{key}.unit", table.get("unit", "m"), _LENGTH_UNITS)
-
-
-def _altitude(data: dict[str, Any], source: str | Path) -> float:
-    if "altitude" not in data:
-        return 0.0
-    value = data["altitude"]
-    if isinstance(value, dict):
-        factor = _scalar_unit(value, source, "altitude")
-        if "value" not in value:
-            raise ScenarioError(source, "altitude.value", "missing; expected the altitude at the start")
-        return factor * _number(source, "altitude.value", value["value"])
-    return _number(source, "altitude", value)
-
-
-def _stops(data: dict[str, Any], source: str | Path) -> list[float]:
-    if "stops" not in data:
-        raise ScenarioError(source, "stops", "missing; expected the stop positions, starting at 0")
-    table = _table(data, source, "stops")
-    factor = _scalar_unit(table, source, "stops")
-    values = table.get("values")
-    if not isinstance(values, list) or len(values) < 2:
-        raise ScenarioError(
-            source, "stops.values", f"expected a list of at least two positions, got {values!r}"
-        )
-    stops = [factor * _number(source, f"stops.values[{i}]", v) for i, v in enumerate(values)]
-    if stops[0] != 0.0:
+def _stops(stops: Any, source: str | Path, smoothing_length_m: float) -> list[float]:
+    """Stop positions in metres: from 0, strictly increasing, each interval at least the
+    smoothing length, the last (the track's length) at most MAX_ROUTE_LENGTH_M."""
+    values = stops.values
+    factor = _LENGTH_UNITS[stops.unit]
+    out = [factor * v for v in values]
+    if out[0] != 0.0:
         raise ScenarioError(source, "stops.values[0]", f"the first stop must be at 0, got {values[0]!r}")
-    for i in range(1, len(stops)):
-        if not stops[i] > stops[i - 1]:
+    for i in range(1, len(out)):
+        if not out[i] > out[i - 1]:
             raise ScenarioError(
                 source,
                 f"stops.values[{i}]",
                 f"stops must be strictly increasing; {values[i]!r} follows {values[i - 1]!r}",
             )
-    return stops
-
-
-def _units(table: dict[str, Any], source: str | Path, key: str) -> dict[str, float]:
-    """Conversion factors into SI units for each column of a profile."""
-    accepted = _PROFILE_UNITS[key]
-    units = table.get("units", {})
-    if not isinstance(units, dict):
-        raise ScenarioError(source, f"{key}.units", f"expected an object, got {units!r}")
-    for name in units:
-        if name not in accepted:
+        if out[i] - out[i - 1] < smoothing_length_m:
             raise ScenarioError(
-                source, f"{key}.units.{name}", f"unexpected unit entry; expected {', '.join(accepted)}"
+                source,
+                f"stops.values[{i}]",
+                f"{out[i] - out[i - 1]:.6g} m after the previous stop, shorter than the smoothing "
+                f"length {smoothing_length_m:g} m",
             )
-    return {
-        name: _unit(source, f"{key}.units.{name}", units.get(name, _DEFAULT_UNITS[name]), choices)
-        for name, choices in accepted.items()
-    }
+    if out[-1] > MAX_ROUTE_LENGTH_M:
+        raise ScenarioError(
+            source,
+            f"stops.values[{len(out) - 1}]",
+            f"a track of {out[-1]:.4g} m; at most {MAX_ROUTE_LENGTH_M:g} m",
+        )
+    return out
 
 
-def _radius_to_curvature(source: str | Path, field_name: str, value: Any, factor: float) -> float:
-    """Curvature (1/m, positive to the left) of a TTOBench radius (positive to the right)."""
-    if isinstance(value, str):
-        if value.strip().lower() in _INFINITY:
-            return 0.0
-        raise ScenarioError(source, field_name, f"expected a radius or 'infinity', got {value!r}")
-    if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value) or value == 0:
-        raise ScenarioError(source, field_name, f"expected a non-zero radius or 'infinity', got {value!r}")
-    if math.isinf(value):
-        return 0.0
-    return -1.0 / (factor * float(value))
+def _si_rows(source: str | Path, key: str, table: Any, length_m: float) -> list[tuple[float, ...]]:
+    """The rows of a profile model in SI units, each column scaled by its unit."""
+    units = table.units
+    factors = tuple(_UNIT_FACTORS[name][getattr(units, name)] for name in type(units).model_fields)
+    return _rows(source, key, table.values, factors, length_m)
 
 
-def _profile(
-    data: dict[str, Any],
+def _rows(
     source: str | Path,
     key: str,
-    width: int,
+    rows: Sequence[tuple[float, ...]],
+    factors: tuple[float, ...],
     length_m: float,
-    *,
-    required: bool = False,
 ) -> list[tuple[float, ...]]:
-    """Rows of a profile in SI units (curvatures as kappa), validated per the README."""
-    if key not in data:
-        if required:
-            raise ScenarioError(source, key, "missing; expected an object with 'units' and 'values'")
-        return []
-    table = _table(data, source, key)
-    factors = _units(table, source, key)
-    columns = list(_PROFILE_UNITS[key])
-    values = table.get("values")
-    if not isinstance(values, list) or not values:
-        raise ScenarioError(source, f"{key}.values", f"expected a non-empty list, got {values!r}")
-    rows: list[tuple[float, ...]] = []
-    for i, entry in enumerate(values):
+    """A profile's rows in SI units; positions from 0, strictly increasing, before the end."""
+    out: list[tuple[float, ...]] = []
+    for i, row in enumerate(rows):
         field_name = f"{key}.values[{i}]"
-        if not isinstance(entry, list) or len(entry) != width:
-            what = "pairs (position, value)" if width == 2 else "triples (position, radius at start, end)"
-            raise ScenarioError(source, field_name, f"expected a list of {width} ({what}), got {entry!r}")
-        pos = factors["position"] * _number(source, f"{field_name}[0]", entry[0])
+        scaled = tuple(f * v for f, v in zip(factors, row, strict=True))
+        pos = scaled[0]
         if i == 0 and pos != 0.0:
-            raise ScenarioError(source, field_name, f"the first position must be 0, got {entry[0]!r}")
-        if i > 0 and not pos > rows[-1][0]:
+            raise ScenarioError(source, field_name, f"the first position must be 0, got {row[0]!r}")
+        if i > 0 and not pos > out[-1][0]:
             raise ScenarioError(
                 source,
                 field_name,
-                f"positions must be strictly increasing; {entry[0]!r} follows {values[i - 1][0]!r}",
+                f"positions must be strictly increasing; {row[0]!r} follows {rows[i - 1][0]!r}",
             )
         if not pos < length_m:
             raise ScenarioError(
-                source, field_name, f"position {entry[0]!r} must be smaller than the track length {length_m}"
+                source, field_name, f"position {row[0]!r} must be smaller than the track length {length_m}"
             )
-        if width == 2:
-            row: tuple[float, ...] = (
-                pos,
-                factors[columns[1]] * _number(source, f"{field_name}[1]", entry[1]),
-            )
-        else:
-            row = (
-                pos,
-                _radius_to_curvature(source, f"{field_name}[1]", entry[1], factors["radius at start"]),
-                _radius_to_curvature(source, f"{field_name}[2]", entry[2], factors["radius at end"]),
-            )
-        if rows and row[1:] == rows[-1][1:] and (width == 2 or row[1] == row[2]):
+        if out and scaled[1:] == out[-1][1:] and (len(row) == 2 or scaled[1] == scaled[2]):
             logger.info("%s: %s repeats the value of its predecessor", source, field_name)
-        rows.append(row)
-    return rows
+        out.append(scaled)
+    return out
+
+
+def _check_values(
+    source: str | Path, key: str, rows: list[tuple[float, ...]], ok: Callable[[float], bool], message: str
+) -> None:
+    """A :class:`ScenarioError` for the first row whose value (in SI units) is not ``ok``."""
+    for i, row in enumerate(rows):
+        if not ok(row[1]):
+            raise ScenarioError(source, f"{key}.values[{i}][1]", message.format(row[1]))
+
+
+def _curvature(radius_m: float) -> float:
+    """Curvature (1/m, positive to the left) of a TTOBench radius (positive to the right)."""
+    return 0.0 if math.isinf(radius_m) else -1.0 / radius_m
 
 
 # --------------------------------------------------------------------------- export
