@@ -412,7 +412,8 @@ def validate(model: type[M], data: Any, source: str | Path, kind: str) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        errors = exc.errors(include_url=False)
+        # An unknown key first: a typo also leaves the key it meant missing.
+        errors = sorted(exc.errors(include_url=False), key=lambda e: e["type"] != "extra_forbidden")
         first = errors[0]
         loc = tuple(first["loc"])
         message = _message(model, first)
