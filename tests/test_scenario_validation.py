@@ -347,3 +347,24 @@ def test_safe_names_pass():
 def test_near_miss_names_get_a_suggestion(loader, spec, suggestion):
     with pytest.raises(RailOcpError, match=suggestion):
         loader(spec)
+
+
+@pytest.mark.parametrize(
+    ("args", "suggestion"),
+    [
+        (["forward", "--route", "tets"], "did you mean 'test'?"),
+        (["forward", "--train", "br232"], "did you mean 'br232_gondola'?"),
+        (["route", "--route", "ttobench:CH_StGallen_Wi"], "did you mean 'CH_StGallen_Wil'?"),
+        (["forward", "--train", "class232_freight", "--wagons", "100000"], "300009 bodies"),
+    ],
+)
+def test_command_line_says_it_in_one_line(tmp_path, args, suggestion):
+    from typer.testing import CliRunner
+
+    from rail_ocp.cli import app
+
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out")])
+    assert result.exit_code == 1
+    message = " ".join(result.stderr.split())
+    assert message.startswith("error:") and suggestion in message, message
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -18,7 +18,7 @@ path separator, no ``..`` and nothing a shell or a file system treats specially.
 
 
 def did_you_mean(word: str, known: Iterable[str]) -> str:
-    """``"; did you mean 'x'?"`` for the known names nearest to ``word``, or ``""``.
+    """``" (did you mean 'x'?)"`` for the known names nearest to ``word``, or ``""``.
 
     Parameters
     ----------
@@ -38,7 +38,7 @@ def did_you_mean(word: str, known: Iterable[str]) -> str:
     close += [n for n in names if word and n.startswith(word) and n not in close]
     if not close:
         return ""
-    return "; did you mean " + " or ".join(repr(n) for n in close[:3]) + "?"
+    return " (did you mean " + " or ".join(repr(n) for n in close[:3]) + "?)"
 
 
 def safe_name(name: str, source: str | Path = "<name>", field_name: str = "name") -> str:
