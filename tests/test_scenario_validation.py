@@ -154,6 +154,11 @@ def test_too_many_wagons_is_refused_quickly():
     assert time.perf_counter() - t0 < 5.0
 
 
+def test_count_beyond_a_billion(tmp_path):
+    path = edited(tmp_path, "train", FREIGHT, "count = 40 ", "count = 1" + "0" * 400 + " ")
+    raises_on(load_train, path, "consist[1].count", "<= 1e+09")
+
+
 def test_count_of_ten_million(tmp_path):
     path = edited(tmp_path, "train", FREIGHT, "count = 40 ", "count = 10000000 ")
     raises_on(load_train, path, "consist[1].count", "30000009 bodies")

@@ -271,13 +271,9 @@ def _check_size(spec: TrainFile, source: Path | str) -> None:
         raise ScenarioError(
             source,
             f"consist[{worst}].count",
-            f"the train would have {_count(total)} bodies (about {_count(4 * total + motors)} states); "
+            f"the train would have {total} bodies (about {4 * total + motors} states); "
             f"at most {MAX_BODIES} bodies are accepted",
         )
-
-
-def _count(n: int) -> str:
-    return str(n) if n < 10**9 else f"{float(n):.3g}"
 
 
 def _check_vehicle_type(vt: Any, where: str, err: Any) -> None:

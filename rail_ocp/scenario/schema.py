@@ -231,7 +231,7 @@ class VehicleType(_Table):
 class ConsistEntry(_Table):
     vehicle: Text
     name: Text | None = None
-    count: Annotated[int, Field(ge=1)] = 1  # the train's size is checked as a whole
+    count: Annotated[int, Field(ge=1, le=10**9)] = 1  # the train's size is checked as a whole
     wagon: bool = False  # read by rail_ocp.scenario.consist.load_consist
 
 
@@ -313,11 +313,7 @@ Rows2 = Annotated[
 ]
 
 
-class _Json(_Table):
-    model_config = ConfigDict(populate_by_name=False)
-
-
-class TrackMetadata(_Json):
+class TrackMetadata(_Table):
     id: Annotated[str, Field(pattern=SAFE_NAME.pattern)]
     description: str | None = None
     created_by: str | None = Field(None, alias="created by")
@@ -325,27 +321,27 @@ class TrackMetadata(_Json):
     license: str | None = None
 
 
-class Altitude(_Json):
+class Altitude(_Table):
     unit: LengthUnit = "m"
     value: TrackValue
 
 
-class Stops(_Json):
+class Stops(_Table):
     unit: LengthUnit = "m"
     values: Annotated[list[TrackValue], Field(min_length=2, max_length=1_000_000)]
 
 
-class SpeedUnits(_Json):
+class SpeedUnits(_Table):
     position: LengthUnit = "m"
     velocity: Literal["km/h", "m/s"] = "km/h"
 
 
-class SlopeUnits(_Json):
+class SlopeUnits(_Table):
     position: LengthUnit = "m"
     slope: Literal["permil", "‰", "percent", "%"] = "permil"
 
 
-class RadiusUnits(_Json):
+class RadiusUnits(_Table):
     position: LengthUnit = "m"
     radius_at_start: LengthUnit = Field("m", alias="radius at start")
     radius_at_end: LengthUnit = Field("m", alias="radius at end")
@@ -356,17 +352,17 @@ TrackRadius = Annotated[
 ]
 
 
-class SpeedLimits(_Json):
+class SpeedLimits(_Table):
     units: SpeedUnits = SpeedUnits()
     values: Rows2
 
 
-class Gradients(_Json):
+class Gradients(_Table):
     units: SlopeUnits = SlopeUnits()
     values: Rows2
 
 
-class Curvatures(_Json):
+class Curvatures(_Table):
     units: RadiusUnits = RadiusUnits()
     values: Annotated[
         list[Annotated[tuple[TrackValue, TrackRadius, TrackRadius], BeforeValidator(_as_tuple)]],
@@ -374,7 +370,7 @@ class Curvatures(_Json):
     ]
 
 
-class TrackFile(_Json):
+class TrackFile(_Table):
     """A TTOBench track (see ``scenarios/ttobench/README.md``)."""
 
     metadata: TrackMetadata
