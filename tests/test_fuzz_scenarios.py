@@ -17,15 +17,21 @@ modelled on it), or raises the project's own error (:class:`~rail_ocp.errors.Rai
 which the command line turns into one line), within the per-example ``deadline``. One
 example in :data:`SIM_EVERY` valid ones also runs a 0.2 s forward simulation.
 
-Tally (``tests/fuzz_tally.py 3000``, three thousand mutants, a third per file kind, each
-class about equally often; seed 0)::
+Tally: ``PYTHONPATH=. python tests/fuzz_tally.py 3000 0`` ran 3000 mutants, 91 per kind
+and class (a third trains, routes, tracks; 90 for three TTOBench classes), each under
+10 s (the slowest 3.0 s). With the pydantic models: 523 loaded into a valid model,
+2477 were refused with a ``RailOcpError``, none crashed or hung. Per class, loaded /
+refused (trains, routes, tracks): delete 11/80, 48/43, 44/47; rename 0/91 everywhere;
+wrong_type 1/90, 1/90, 2/89; extreme 10/81, 5/86, 19/72; scale 32/59, 58/33, 56/35;
+shuffle 48/43, 91/0, 44/47; duplicate_row 7/84, 0/91, 0/91; encoding 0/91, 0/91, 21/70
+(a Latin-1 or BOM copy of a pure-ASCII track is the same track); truncate 1/90, 16/75,
+0/90; nest 0/91, 0/91, 0/90; garbage 3/88, 5/86, 0/90.
 
-    class           mutants  loaded  refused  crashed
-    see the table printed by the script; the counts at the time of writing are in
-    docs/scenario_validation.md.
-
-The same script run against the code before the pydantic models (``PYTHONPATH`` pointing
-at a checkout of that commit) crashes on the classes listed there.
+The same mutants against the code before the models (main at ``ec9b76d``, its own
+shipped files): 1061 loaded, 1430 refused and 509 (17 %) crashed, with
+UnicodeDecodeError 270 (encoding and garbage, TOML), RecursionError 197 (nest),
+OverflowError 24 (extreme and wrong_type integers of 400 digits), ZeroDivisionError 15
+(routes of 1e308 m) and TypeError 3 (a TTOBench unit given as an object or array).
 """
 
 from __future__ import annotations
