@@ -25,8 +25,10 @@ Meanings worth knowing:
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,14 @@ __all__ = ["check_journey", "load_route", "load_train", "parse_route", "parse_tr
 
 
 from rail_ocp.scenario.names import did_you_mean
-from rail_ocp.scenario.schema import MAX_BODIES, MAX_ROUTE_LENGTH_M, RouteFile, TrainFile, validate
+from rail_ocp.scenario.schema import (
+    MAX_BODIES,
+    MAX_ROUTE_LENGTH_M,
+    RouteFile,
+    TrainFile,
+    VehicleType,
+    validate,
+)
 from rail_ocp.scenario.shipped import known_routes, known_trains, scenario_dir
 from rail_ocp.scenario.types import Body, Link, Motor, Route, ScenarioError, Train, Vehicle
 
@@ -104,7 +113,7 @@ def load_train(name_or_path: str | Path) -> Train:
 def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
     """Build a :class:`Train` from the parsed TOML of a train file."""
     spec = validate(TrainFile, data, source, "train")
-    err = _raiser(source)
+    err = functools.partial(ScenarioError, source)
     _check_size(spec, source)
     bodies: list[Body] = []
     links: list[Link] = []
@@ -243,13 +252,6 @@ def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
     )
 
 
-def _raiser(source: Path | str) -> Any:
-    def error(field_name: str, message: str) -> ScenarioError:
-        return ScenarioError(source, field_name, message)
-
-    return error
-
-
 def _stem_name(source: Path | str) -> str:
     """The file's stem as a name, reduced to the safe characters."""
     stem = "".join(c if c.isalnum() or c in "_-" else "_" for c in Path(str(source)).stem)
@@ -276,7 +278,7 @@ def _check_size(spec: TrainFile, source: Path | str) -> None:
         )
 
 
-def _check_vehicle_type(vt: Any, where: str, err: Any) -> None:
+def _check_vehicle_type(vt: VehicleType, where: str, err: Callable[[str, str], ScenarioError]) -> None:
     """Names inside one vehicle type: bodies distinct, links, motors and ends name bodies."""
     kinds: dict[str, str] = {}
     for j, bf in enumerate(vt.bodies):
@@ -359,7 +361,7 @@ def load_route(name_or_path: str | Path) -> Route:
 def parse_route(data: dict[str, Any], source: Path | str = "<route>") -> Route:
     """Build a :class:`Route` from the parsed TOML of a route file (a list of sections)."""
     spec = validate(RouteFile, data, source, "route")
-    err = _raiser(source)
+    err = functools.partial(ScenarioError, source)
     s = 0.0
     gradients: list[tuple[float, float]] = []
     curvatures: list[tuple[float, float, float]] = []
@@ -478,14 +480,15 @@ def check_journey(train: Train, route: Route) -> float:
     rear = route.start_rear_position_m
     front = rear + train.length_m
     start = front if route.finish_body == "front" else rear
-    field_name = "finish.position_m" if route.finish_body == "rear" else "stops"
-    needed = (front if route.finish_body == "front" else rear) - (finish - route.length_m)
+    # The route must hold the train at the start, and the finish must lie ahead of the
+    # finish body: both hold on a route longer than ``needed``.
+    needed = max(front, start + (route.length_m - finish))
     if front > route.length_m or not finish > start:
         raise ScenarioError(
             route.source or route.name,
-            field_name,
+            "finish",
             f"the train ({train.length_m:.6g} m long, its rear at {rear:.6g} m) needs a route longer than "
-            f"{max(front, needed):.6g} m to reach the finish with its {route.finish_body}; "
+            f"{needed:.6g} m to reach the finish with its {route.finish_body}; "
             f"this one is {route.length_m:.6g} m long, finish at {finish:.6g} m",
         )
     return finish - start
