@@ -861,6 +861,7 @@ def route_command(
 ) -> None:
     """Describe a route: length, speed limits, gradients, curves; plot it with --plot."""
     from rail_ocp.scenario import load_route
+    from rail_ocp.scenario.names import safe_name
 
     _setup_logging(quiet)
     r = load_route(route)
@@ -868,8 +869,9 @@ def route_command(
     if plot:
         from rail_ocp.reports.route_plot import plot_route
 
-        with _results(out, f"route_{r.name}_summary.json", quiet) as rs:
-            plot_route(r, rs.staging, f"route_{r.name}")
+        name = f"route_{safe_name(r.name, r.source, 'route.name')}"
+        with _results(out, f"{name}_summary.json", quiet) as rs:
+            plot_route(r, rs.staging, name)
             rs.summary = {"route": r.name, "length_m": r.length_m}
     if export_json is not None:
         from rail_ocp.scenario.ttobench import write_ttobench

@@ -39,7 +39,7 @@ import numpy as np
 
 from rail_ocp.model.compiled import Compiled
 from rail_ocp.model.geometry import RouteGeometry
-from rail_ocp.scenario import Motor, Route, Train
+from rail_ocp.scenario import Motor, Route, Train, check_journey
 
 __all__ = ["ModelOptions", "TrainModel"]
 
@@ -74,6 +74,7 @@ class TrainModel:
     """
 
     def __init__(self, train: Train, route: Route, options: ModelOptions | None = None) -> None:
+        check_journey(train, route)  # a route too short for the train would give an empty run
         self.train = train
         self.route = route
         self.options = options or ModelOptions()
