@@ -360,7 +360,8 @@ def test_near_miss_names_get_a_suggestion(loader, spec, suggestion):
         (["forward", "--route", "tets"], "did you mean 'test'?"),
         (["forward", "--train", "br232"], "did you mean 'br232_gondola'?"),
         (["route", "--route", "ttobench:CH_StGallen_Wi"], "did you mean 'CH_StGallen_Wil'?"),
-        (["forward", "--train", "class232_freight", "--wagons", "100000"], "300009 bodies"),
+        # the option is range-checked where it is parsed, before any train is built
+        (["forward", "--train", "class232_freight", "--wagons", "100000"], "--wagons 100000"),
     ],
 )
 def test_command_line_says_it_in_one_line(tmp_path, args, suggestion):
