@@ -7,7 +7,7 @@ The pipeline, one sub-package per stage, each importing only those before it::
       ->  model (geometry, TrainModel in CasADi, compiled code, steady states, Solution)
       ->  reference (Eq. (18), speed limits)
       ->  simulate (forward, feedback IS, stability)
-      ->  ocp (collocation NLP with Ipopt: the exact inverse; compare)
+      ->  ocp (problems declared, one collocation NLP with Ipopt, windows: the exact inverse; compare)
       ->  reports (export tables, plots, paper reproduction, line report)
       ->  cli (typer)
 

@@ -377,6 +377,10 @@ def inverse(
         output=IntegratorSettings(dt_s=dt, compile=compile),
     )
     _write(result.roundtrip, out, "inverse", plot, quiet)
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.reports.export import solution_frame
+
+    write_csv(solution_frame(result.nlp), out / "inverse_nlp.csv")  # the NLP's own trajectory
     if not quiet:
         s = result.stats
         console.print(

@@ -1,0 +1,607 @@
+"""One transcription of every declared problem: Radau collocation, solved with Ipopt.
+
+* ``N`` intervals of nominal length ``h``; in each, ``d`` Radau points (the last is the
+  interval's end, so continuity is built in: the state matrix has ``N d + 1`` columns).
+* One SX function holds the residuals, the path inequalities and the stage cost of one
+  interval; it is mapped over the intervals (``Function.map``), so the NLP graph has a
+  handful of nodes, not one per interval. Its Jacobian and the Hessian of the Lagrangian
+  are mapped the same way and summed into the global sparse matrices by constant 0/1
+  matrices (:func:`_assemble`, :func:`_scatter`; docs/performance.md: 53 s to 3 s).
+* The grid is cut into segments at the problem's events; each segment's intervals are
+  ``h`` times its time factor, a variable (fixed at 1 for a fixed final time). The time of
+  a collocation point is the window's start plus ``factor * (k h + tau_j h)``, with the
+  factor of its own interval: exact with one segment, and where the stage cost does not
+  depend on time (references by position).
+* States are scaled by the declaration's state scales, the voltage by the width of its
+  bounds, the brake by its limit.
+
+This module is the package's one caller of ``nlpsol``. A :class:`Transcription` is built
+once for a horizon of ``N`` intervals and solved many times (the windows): its bounds are a
+template that is never mutated; :meth:`Transcription.bounds` gives each solve its own copy.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from rail_ocp.ocp.problem import TrainOcp
+from rail_ocp.ocp.settings import InverseError, IpoptSettings, ipopt_options
+from rail_ocp.simulate.integrate import finish_point
+
+__all__ = ["Bounds", "NlpResult", "Transcription", "collocation_coefficients", "transcribe"]
+
+log = logging.getLogger(__name__)
+
+
+def collocation_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Radau points (with 0 first), derivative matrix C (d+1 x d) and quadrature weights B (d)."""
+    tau = np.append(0.0, ca.collocation_points(degree, "radau"))
+    c_mat = np.zeros((degree + 1, degree))
+    b_vec = np.zeros(degree)
+    for r in range(degree + 1):
+        basis = np.poly1d([1.0])
+        for q in range(degree + 1):
+            if q != r:
+                basis *= np.poly1d([1.0, -tau[q]]) / (tau[r] - tau[q])
+        deriv = np.polyder(basis)
+        for j in range(1, degree + 1):
+            c_mat[r, j - 1] = deriv(tau[j])
+        if r > 0:
+            b_vec[r - 1] = np.polyint(basis)(1.0)
+    return tau, c_mat, b_vec
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """One solve's bounds on the variables and the constraints (its own arrays)."""
+
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+
+@dataclass(frozen=True)
+class NlpResult:
+    """One solve's optimum, unscaled.
+
+    ``states`` at every collocation point and at the end (nx by ``N d + 1``), the
+    interval ends' times from the horizon's start (``N + 1``), the voltage per interval
+    (``N``, or ``N + 1`` interval ends if continuous), the brake per interval (or
+    ``None``), the time factors of the segments.
+    """
+
+    states: np.ndarray
+    time_s: np.ndarray
+    voltage_V: np.ndarray
+    brake_N: np.ndarray | None
+    time_factors: np.ndarray
+    objective: float
+    iterations: int
+    status: str
+
+
+class _Progress(ca.Callback):
+    """Logs Ipopt's iterations (number, objective, constraint violation)."""
+
+    def __init__(self, nx: int, ng: int, every: int = 1) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.every, self.iteration = nx, ng, every, 0
+        self.construct("progress", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = ca.nlpsol_out(i)
+        if n in ("f",):
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg: list) -> list:
+        if self.iteration % self.every == 0:
+            g = np.abs(np.array(arg[ca.nlpsol_out().index("g")])).max() if self.ng else 0.0
+            log.info("ipopt iter %3d  objective %.6e  max|g| %.2e", self.iteration, float(arg[1]), g)
+        self.iteration += 1
+        return [0]
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where each interval's local variables sit in the global vector
+    ``w = [vec(Z); V; B; time factors]``."""
+
+    nx: int
+    degree: int
+    n_int: int
+    continuous: bool
+    braked: bool
+    segment_ends: tuple[int, ...]  # the intervals after which each segment ends (the last: n_int)
+
+    @property
+    def nz(self) -> int:
+        return self.nx * (self.n_int * self.degree + 1)
+
+    @property
+    def nv(self) -> int:
+        return self.n_int + 1 if self.continuous else self.n_int
+
+    @property
+    def nb(self) -> int:
+        return self.n_int if self.braked else 0
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.segment_ends)
+
+    @property
+    def nw(self) -> int:
+        return self.nz + self.nv + self.nb + self.n_segments
+
+    @property
+    def nloc(self) -> int:
+        return self.nx * (self.degree + 1) + (2 if self.continuous else 1) + (1 if self.braked else 0) + 1
+
+    def segment_of(self) -> np.ndarray:
+        """Each interval's segment."""
+        return np.searchsorted(np.asarray(self.segment_ends), np.arange(self.n_int), side="right")
+
+    def local(self) -> np.ndarray:
+        """``local[:, k]``: the global indices of interval k's local variables."""
+        nx, d, nz, nv = self.nx, self.degree, self.nz, self.nv
+        nzk, nvk = nx * (d + 1), (2 if self.continuous else 1)
+        seg = self.segment_of()
+        out = np.empty((self.nloc, self.n_int), dtype=np.int64)
+        for k in range(self.n_int):
+            out[:nzk, k] = nx * k * d + np.arange(nzk)
+            out[nzk : nzk + nvk, k] = nz + k + np.arange(nvk)
+            if self.braked:
+                out[nzk + nvk, k] = nz + nv + k
+            out[-1, k] = nz + nv + self.nb + seg[k]
+        return out
+
+
+class Transcription:
+    """A declared problem transcribed for a horizon of ``n_intervals`` intervals.
+
+    Parameters
+    ----------
+    problem
+        The declaration (copied: later changes to it do not reach the NLP).
+    n_intervals, interval_s, degree
+        The grid: intervals, their nominal length ``h``, Radau points per interval.
+    voltage_profile
+        ``"piecewise_constant"`` or ``"continuous"`` (piecewise linear between the ends).
+    ipopt
+        Resolved Ipopt settings (:func:`rail_ocp.ocp.defaults.resolve_ipopt`).
+    p
+        The model's parameter vector.
+    name
+        The solver's name.
+    """
+
+    def __init__(
+        self,
+        problem: TrainOcp,
+        n_intervals: int,
+        interval_s: float,
+        degree: int,
+        voltage_profile: str,
+        ipopt: IpoptSettings,
+        p: np.ndarray,
+        name: str = "ocp",
+    ) -> None:
+        self.problem = problem = problem.copy()
+        self.p = np.asarray(p, dtype=float)
+        model = problem.model
+        self.nx, self.d, self.h, self.n_int = model.nx, degree, float(interval_s), int(n_intervals)
+        self.continuous = voltage_profile == "continuous"
+        self.braked = problem.braked
+        self.scale = problem.state_scale
+        self.v_scale, self.b_scale = problem.voltage_scale_V, problem.brake_scale_N
+        # events at the end first, then those that cut the grid, in the order of their nodes
+        self.events = sorted(
+            problem.events, key=lambda e: -1 if e.after_intervals is None else e.after_intervals
+        )
+        cuts = sorted({e.after_intervals for e in self.events if e.after_intervals is not None})
+        if cuts and cuts[-1] >= self.n_int:
+            raise InverseError(f"an event after {cuts[-1]} intervals lies beyond the horizon of {self.n_int}")
+        self.layout = _Layout(self.nx, degree, self.n_int, self.continuous, self.braked, (*cuts, self.n_int))
+        self.tau, c_mat, b_vec = collocation_coefficients(degree)
+        self.t_grid = self.h * np.arange(self.n_int)
+        t_col = (self.t_grid[:, None] + self.h * self.tau[None, 1:]).ravel()
+        #: every state column's local time at time factor 1
+        self.t_points = np.concatenate([[0.0], t_col])
+        #: every voltage's local time at time factor 1 (interval ends, or midpoints)
+        self.t_voltage = self.h * np.arange(self.layout.nv) if self.continuous else self.t_grid + 0.5 * self.h
+        finish_body, _ = finish_point(model)
+        self.finish_body = finish_body
+        t0 = time.perf_counter()
+        nlp, custom, n_res, n_eq = self._build(c_mat, b_vec)
+        self._template = self._bounds_template(n_res, n_eq)
+        opts = ipopt_options(ipopt) | custom
+        if log.isEnabledFor(logging.DEBUG):
+            opts["iteration_callback"] = _Progress(self.layout.nw, int(nlp["g"].numel()))
+        try:
+            self.solver = ca.nlpsol(name, "ipopt", nlp, opts)
+        except RuntimeError as exc:
+            raise InverseError(f"cannot set up Ipopt: {str(exc).splitlines()[-1]}") from None
+        self.build_time_s = time.perf_counter() - t0
+        self.n_variables = self.layout.nw
+        self.n_constraints = int(nlp["g"].numel())
+
+    # ------------------------------------------------------------------ building
+    def _stage_function(self) -> tuple[ca.Function, int, int]:
+        """The declaration's stage costs and path expressions as one SX function of
+        ``(x, voltage, brake, t, p)``."""
+        pr = self.problem
+        costs = [c.integrand for c in pr.costs] or [ca.SX(0)]
+        paths = []
+        for c in pr.constraints:
+            if np.isfinite(c.upper):
+                paths.append(c.expression / c.scale - c.upper / c.scale)
+            if np.isfinite(c.lower):
+                paths.append(c.lower / c.scale - c.expression / c.scale)
+        fn = ca.Function(
+            "stage",
+            [pr.x, pr.voltage_V, pr.brake_N, pr.t_s, pr.p],
+            [ca.vertcat(*costs), ca.vertcat(*paths) if paths else ca.SX(0, 1)],
+        )
+        return fn, len(costs), len(paths)
+
+    def _build(
+        self, c_mat: np.ndarray, b_vec: np.ndarray
+    ) -> tuple[dict[str, ca.MX], dict[str, Any], int, int]:
+        pr, lay = self.problem, self.layout
+        model = pr.model
+        nx, d, h, n_int = self.nx, self.d, self.h, self.n_int
+        scale, tau = self.scale, self.tau
+        stage, n_costs, _ = self._stage_function()
+        cost_scales = [c.scale for c in pr.costs] or [1.0]
+        nvk = 2 if self.continuous else 1
+        nzk = nx * (d + 1)
+        # [scaled start state; scaled Radau states; voltage(s); brake; time factor]
+        wk = ca.SX.sym("wk", lay.nloc)
+        k_h = ca.SX.sym("k_h")  # start of the interval at time factor 1, from the window's start
+        t_w = ca.SX.sym("t_w")  # start time of the window
+        ps = ca.SX.sym("p", model.p.numel())
+        zk = ca.reshape(wk[:nzk], nx, d + 1)
+        vk = wk[nzk : nzk + nvk]
+        brake_k = self.b_scale * wk[nzk + nvk] if self.braked else ca.SX(0)
+        hk = h * wk[-1]  # the interval's length
+        cols = [zk[:, j] * scale for j in range(d + 1)]
+        residuals, inequalities = [], []
+        taylor_residuals, taylor_syms, taylor_values = [], [], []
+        cost = [ca.SX(0)] * n_costs
+        for j in range(1, d + 1):
+            t_j = t_w + wk[-1] * k_h + tau[j] * hk
+            volt = self.v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if self.continuous else vk[0])
+            slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
+            f_j = model.ode_brake(cols[j], volt, brake_k, ps)
+            residuals.append((slope - hk * f_j) / scale)
+            # the same residual for the derivatives, one table call per body (see profiles_taylor)
+            prof_j, syms_j, values_j = model.geometry.profiles_taylor(model.body_positions_expr(cols[j]))
+            f_j_taylor = model.ode_core(cols[j], volt, brake_k, ps, prof_j)
+            taylor_residuals.append((slope - hk * f_j_taylor) / scale)
+            taylor_syms.append(syms_j)
+            taylor_values.append(values_j)
+            integrands, paths = stage(cols[j], volt, brake_k, t_j, ps)
+            for c in range(n_costs):
+                cost[c] = cost[c] + b_vec[j - 1] * hk * integrands[c]
+            if paths.numel():
+                inequalities.append(paths)
+        n_eq = nx * d
+        res_k = ca.vertcat(*residuals, *inequalities)
+        nres = res_k.numel()
+        cost_k = sum(cost[c] / cost_scales[c] for c in range(n_costs))
+        lam_f, lam_k = ca.SX.sym("lam_f"), ca.SX.sym("lam_k", nres)
+        res_taylor = ca.vertcat(*taylor_residuals, *inequalities)
+        jac_k, hess_k = ca.substitute(
+            [
+                ca.jacobian(res_taylor, wk),
+                ca.triu(ca.hessian(lam_f * cost_k + ca.dot(lam_k, res_taylor), wk)[0]),
+            ],
+            [ca.vertcat(*taylor_syms)],
+            [ca.vertcat(*taylor_values)],
+        )
+        ins = [wk, k_h, t_w, ps]
+        interval = ca.Function("interval", ins, [res_k, cost_k]).map(n_int, "serial")
+        jac_fn = ca.Function("interval_jac", ins, [jac_k]).map(n_int, "serial")
+        grad_fn = ca.Function("interval_grad", ins, [cost_k, ca.gradient(cost_k, wk)]).map(n_int, "serial")
+        hess_fn = ca.Function("interval_hess", [*ins, lam_f, lam_k], [hess_k]).map(n_int, "serial")
+
+        nz, nv, nw = lay.nz, lay.nv, lay.nw
+        local = lay.local()
+        self._local = local
+        w = ca.MX.sym("w", nw)
+        pm = ca.MX.sym("p", model.p.numel())
+        t_off = ca.MX.sym("t0")  # start time of the window
+        targets = ca.MX.sym("targets", len(self.events))  # the events' chainages
+        g_term = self._event_rows(w, t_off, targets)
+        n_term = g_term.numel()
+        lam_f_mx = ca.MX.sym("lam_f")
+        lam_g_mx = ca.MX.sym("lam_g", nres * n_int + n_term)
+        w_loc = ca.reshape(w[local.ravel(order="F").tolist()], lay.nloc, n_int)
+        args = [w_loc, ca.DM(self.t_grid.reshape(1, -1)), ca.repmat(t_off, 1, n_int), ca.repmat(pm, 1, n_int)]
+        res, cost_blocks = interval(*args)
+        vv = w[nz : nz + nv]
+        weight = pr.control_change_weight
+        diff = _difference_matrix(nv)
+        reg_hess = 2.0 * weight * ca.mtimes(diff.T, diff)  # constant, sparse
+        g = ca.vertcat(ca.vec(res), g_term)
+
+        # Jacobian: interval k owns rows k*nres..; each block entry lands on one global entry.
+        jac_blocks = jac_fn(*args)
+        cost_only, grad_blocks = grad_fn(*args)
+        objective_f = ca.sum2(cost_only) + weight * ca.sumsqr(ca.mtimes(diff, vv))
+        jr, jc = (np.array(a) for a in ca.Sparsity(jac_fn.sparsity_out(0)).get_triplet())
+        k_of = jc // lay.nloc
+        jac_sp, jac_sel = _assemble(jr + nres * k_of, local[jc % lay.nloc, k_of], nres * n_int, nw)
+        jac_g = ca.MX(jac_sp, ca.mtimes(jac_sel, jac_blocks.nz[:]) if jac_blocks.nnz() else 0)
+        if n_term:  # the events are linear in w: no Hessian term
+            jac_g = ca.vertcat(jac_g, ca.jacobian(g_term, w))
+        grad_f = ca.mtimes(_scatter(local.ravel(order="F"), nw), ca.vec(grad_blocks))
+        grad_f[nz : nz + nv] += ca.mtimes(reg_hess, vv)
+        objective = ca.sum2(cost_blocks) + weight * ca.sumsqr(ca.mtimes(diff, vv))
+
+        # Hessian of the Lagrangian, upper triangle: blocks overlap at shared states (and a
+        # segment's intervals share its time factor), so sum.
+        hess_blocks = hess_fn(*args, lam_f_mx, ca.reshape(lam_g_mx[: nres * n_int], nres, n_int))
+        hr, hc = (np.array(a) for a in ca.Sparsity(hess_fn.sparsity_out(0)).get_triplet())
+        k_of = hc // lay.nloc
+        gr, gc = local[hr, k_of], local[hc % lay.nloc, k_of]
+        reg_upper = ca.triu(reg_hess)
+        reg_r, reg_c = (np.array(a, dtype=np.int64) for a in reg_upper.sparsity().get_triplet())
+        all_r = np.concatenate([np.minimum(gr, gc), nz + reg_r])
+        all_c = np.concatenate([np.maximum(gr, gc), nz + reg_c])
+        hess_sp, hess_sel = _assemble(all_r, all_c, nw, nw)
+        entries = ca.vertcat(hess_blocks.nz[:], lam_f_mx * ca.DM(reg_upper.nonzeros()))
+        hess_l = ca.MX(hess_sp, ca.mtimes(hess_sel, entries))
+
+        fun_opts = {"always_inline": False}
+        pn = ca.vertcat(pm, t_off, targets)
+        custom = {
+            "grad_f": ca.Function(
+                "nlp_grad_f", [w, pn], [objective_f, grad_f], ["x", "p"], ["f", "grad_f_x"], fun_opts
+            ),
+            "jac_g": ca.Function("nlp_jac_g", [w, pn], [g, jac_g], ["x", "p"], ["g", "jac_g_x"], fun_opts),
+            "hess_lag": ca.Function(
+                "nlp_hess_l",
+                [w, pn, lam_f_mx, lam_g_mx],
+                [hess_l],
+                ["x", "p", "lam_f", "lam_g"],
+                ["hess_gamma_x_x"],
+            ),
+        }
+        self._n_res = nres
+        return {"x": w, "p": pn, "f": objective, "g": g}, custom, nres, n_eq
+
+    def _node_column(self, after_intervals: int | None) -> int:
+        """The state matrix's column of an event's node."""
+        k = self.n_int if after_intervals is None else after_intervals
+        return k * self.d
+
+    def _event_rows(self, w: ca.MX, t_off: ca.MX, targets: ca.MX) -> ca.MX:
+        """The events' constraints: every event's chainage, then the time windows and the
+        speed bounds, in the events' order."""
+        pr, lay, nx = self.problem, self.layout, self.nx
+        scale = self.scale
+        positions = ca.Function("positions", [pr.x], [pr.positions_m])
+        factors = w[lay.nz + lay.nv + lay.nb :]
+        seg_lengths = np.diff(np.r_[0, lay.segment_ends]) * self.h
+        rows, times, speeds = [], [], []
+        for n, event in enumerate(self.events):
+            col = self._node_column(event.after_intervals)
+            x_node = w[nx * col : nx * (col + 1)] * scale
+            body = self.finish_body if event.body is None else event.body
+            rows.append((positions(x_node)[body] - targets[n]) / scale[0])
+            if event.time_s is not None:
+                k = self.n_int if event.after_intervals is None else event.after_intervals
+                n_seg = int(np.searchsorted(lay.segment_ends, k)) + 1
+                times.append(
+                    (t_off + ca.dot(ca.DM(seg_lengths[:n_seg]), factors[:n_seg])) / (self.n_int * self.h)
+                )
+            if event.speed_mps is not None:
+                speeds.append(x_node[pr.speed_index] / scale[pr.speed_index])
+        return ca.vertcat(*rows, *times, *speeds) if rows else ca.MX(0, 1)
+
+    def _bounds_template(self, n_res: int, n_eq: int) -> Bounds:
+        """The bounds every solve starts from (read-only)."""
+        pr, lay = self.problem, self.layout
+        nz, nv, nb = lay.nz, lay.nv, lay.nb
+        lbw = np.full(lay.nw, -np.inf)
+        ubw = np.full(lay.nw, np.inf)
+        v_lo, v_hi = pr.bounds["voltage_V"]
+        lbw[nz : nz + nv], ubw[nz : nz + nv] = v_lo / self.v_scale, v_hi / self.v_scale
+        if self.braked:
+            b_lo, b_hi = pr.bounds["brake_N"]
+            lbw[nz + nv : nz + nv + nb], ubw[nz + nv : nz + nv + nb] = (
+                b_lo / self.b_scale,
+                b_hi / self.b_scale,
+            )
+        lbw[nz + nv + nb :], ubw[nz + nv + nb :] = pr.final_time_factor
+        z_lb = lbw[:nz].reshape(self.nx, -1, order="F")  # views: writing them writes lbw
+        z_ub = ubw[:nz].reshape(self.nx, -1, order="F")
+        rows = pr.current_rows
+        if pr.model.train.rectifier:
+            z_lb[rows, 1:] = 0.0  # a rectified generator drives no current back
+        if pr.model.train.current_max_A is not None:
+            z_ub[rows, 1:] = pr.model.train.current_max_A / self.scale[rows, None]
+        if "current_A" in pr.bounds:
+            lo, hi = pr.bounds["current_A"]
+            z_lb[rows, 1:] = np.maximum(z_lb[rows, 1:], lo / self.scale[rows, None])
+            z_ub[rows, 1:] = np.minimum(z_ub[rows, 1:], hi / self.scale[rows, None])
+        lbw[: self.nx] = ubw[: self.nx] = pr.initial_state / self.scale
+        lbg = [np.tile(np.concatenate([np.zeros(n_eq), np.full(n_res - n_eq, -np.inf)]), self.n_int)]
+        ubg = [np.zeros(n_res * self.n_int)]
+        lbg.append(np.zeros(len(self.events)))
+        ubg.append(np.array([np.inf if e.passed else 0.0 for e in self.events]))
+        duration = self.n_int * self.h
+        windows = [e.time_s for e in self.events if e.time_s is not None]
+        lbg.append(np.array([lo / duration for lo, _ in windows]))
+        ubg.append(np.array([hi / duration for _, hi in windows]))
+        speeds = [e.speed_mps for e in self.events if e.speed_mps is not None]
+        v_unit = self.scale[pr.speed_index]
+        lbg.append(np.array([lo / v_unit for lo, _ in speeds]))
+        ubg.append(np.array([hi / v_unit for _, hi in speeds]))
+        out = Bounds(lbw, ubw, np.concatenate(lbg), np.concatenate(ubg))
+        for a in (out.lbw, out.ubw, out.lbg, out.ubg):
+            a.setflags(write=False)
+        return out
+
+    # ------------------------------------------------------------------ solving
+    @property
+    def n_segments(self) -> int:
+        """Number of segments (each with its own time factor)."""
+        return self.layout.n_segments
+
+    @property
+    def interval_factor_index(self) -> np.ndarray:
+        """Each interval's time factor, as an index into :attr:`NlpResult.time_factors`."""
+        return self.layout.segment_of()
+
+    def bounds(
+        self,
+        initial_state: np.ndarray | None = None,
+        time_factors: list[tuple[float, float]] | None = None,
+        free_events: tuple[int, ...] = (),
+    ) -> Bounds:
+        """A solve's own bounds: the template's, with the horizon's initial state, the
+        segments' time-factor bounds and the events (by their index in :attr:`events`)
+        whose chainage is left free."""
+        lbw, ubw = self._template.lbw.copy(), self._template.ubw.copy()
+        lbg, ubg = self._template.lbg.copy(), self._template.ubg.copy()
+        if initial_state is not None:
+            lbw[: self.nx] = ubw[: self.nx] = np.asarray(initial_state) / self.scale
+        if time_factors is not None:
+            first = self.layout.nz + self.layout.nv + self.layout.nb
+            for n, (lo, hi) in enumerate(time_factors):
+                lbw[first + n], ubw[first + n] = lo, hi
+        row0 = self._n_res * self.n_int
+        for n in free_events:
+            lbg[row0 + n], ubg[row0 + n] = -np.inf, np.inf
+        return Bounds(lbw, ubw, lbg, ubg)
+
+    def guess(
+        self, states: np.ndarray, voltage_V: np.ndarray, brake_N: np.ndarray | None, time_factors: np.ndarray
+    ) -> np.ndarray:
+        """The NLP's variables of a guess (unscaled states at every column, the voltages,
+        the brake per interval, the segments' time factors)."""
+        parts = [(states / self.scale[:, None]).ravel(order="F"), np.asarray(voltage_V) / self.v_scale]
+        if self.braked:
+            parts.append(np.zeros(self.layout.nb) if brake_N is None else np.asarray(brake_N) / self.b_scale)
+        parts.append(np.asarray(time_factors, dtype=float))
+        return np.concatenate(parts)
+
+    def solve(
+        self,
+        w0: np.ndarray,
+        bounds: Bounds,
+        t0_s: float = 0.0,
+        event_positions_m: np.ndarray | None = None,
+        where: str = "",
+    ) -> NlpResult:
+        """Solve from the guess ``w0`` (clipped into the bounds); ``where`` names the
+        horizon in the error message.
+
+        Raises
+        ------
+        InverseError
+            If Ipopt does not report success (the message names its status).
+        """
+        targets = (
+            np.array([e.position_m for e in self.events]) if event_positions_m is None else event_positions_m
+        )
+        lay = self.layout
+        w0 = np.clip(w0, bounds.lbw, bounds.ubw)
+        sol = self.solver(
+            x0=w0,
+            p=np.concatenate([self.p, [t0_s], np.asarray(targets, dtype=float)]),
+            lbx=bounds.lbw,
+            ubx=bounds.ubw,
+            lbg=bounds.lbg,
+            ubg=bounds.ubg,
+        )
+        st = self.solver.stats()
+        if not st["success"]:
+            raise InverseError(
+                f"Ipopt did not converge{where}: status {st['return_status']} after {st['iter_count']} iterations"
+            )
+        wopt = np.array(sol["x"]).ravel()
+        z = wopt[: lay.nz].reshape(self.nx, -1, order="F") * self.scale[:, None]
+        # Ipopt relaxes bounds by a relative 1e-8 (bound_relax_factor): the controls are put
+        # back inside theirs, so that no sample of a brake force is negative.
+        wopt[lay.nz :] = np.clip(wopt[lay.nz :], bounds.lbw[lay.nz :], bounds.ubw[lay.nz :])
+        v = wopt[lay.nz : lay.nz + lay.nv] * self.v_scale
+        b = wopt[lay.nz + lay.nv : lay.nz + lay.nv + lay.nb] * self.b_scale if self.braked else None
+        factors = wopt[lay.nz + lay.nv + lay.nb :]
+        h_k = self.h * factors[self.interval_factor_index]
+        return NlpResult(
+            states=z,
+            time_s=np.concatenate([[0.0], np.cumsum(h_k)]),
+            voltage_V=v,
+            brake_N=b,
+            time_factors=factors,
+            objective=float(sol["f"]),
+            iterations=int(st["iter_count"]),
+            status=st["return_status"],
+        )
+
+
+def transcribe(
+    problem: TrainOcp,
+    n_intervals: int,
+    interval_s: float,
+    degree: int,
+    ipopt: IpoptSettings,
+    voltage_profile: str = "piecewise_constant",
+    p: np.ndarray | None = None,
+) -> Transcription:
+    """The declared problem as one NLP of ``n_intervals`` Radau intervals (see :class:`Transcription`)."""
+    return Transcription(
+        problem, n_intervals, interval_s, degree, voltage_profile, ipopt, problem.model.p0 if p is None else p
+    )
+
+
+def _difference_matrix(n: int) -> ca.DM:
+    """Sparse ``D`` with ``(D v)_k = v_{k+1} - v_k``."""
+    rows = np.repeat(np.arange(n - 1), 2)
+    cols = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1).ravel()
+    vals = np.tile([-1.0, 1.0], n - 1)
+    return ca.DM.triplet(rows.tolist(), cols.tolist(), ca.DM(vals), n - 1, n)
+
+
+def _assemble(rows: np.ndarray, cols: np.ndarray, nrow: int, ncol: int) -> tuple[ca.Sparsity, ca.DM]:
+    """Sparsity of the global matrix with entries at (rows, cols), and the 0/1 matrix that
+    sums the block entries (in the given order) into its nonzeros (column-major)."""
+    key = cols.astype(np.int64) * nrow + rows
+    uniq, inverse = np.unique(key, return_inverse=True)
+    sp = ca.Sparsity.triplet(nrow, ncol, (uniq % nrow).tolist(), (uniq // nrow).tolist())
+    sel = ca.DM.triplet(inverse.tolist(), list(range(len(key))), ca.DM.ones(len(key)), len(uniq), len(key))
+    return sp, sel
+
+
+def _scatter(targets: np.ndarray, n: int) -> ca.DM:
+    """0/1 matrix adding entries into positions ``targets`` of an ``n``-vector."""
+    return ca.DM.triplet(
+        targets.tolist(), list(range(len(targets))), ca.DM.ones(len(targets)), n, len(targets)
+    )
