@@ -85,3 +85,31 @@ def test_declarations_that_cannot_be_transcribed_say_so(model, yaw_free_model):
     ocp.pass_position(10.0)
     with pytest.raises(SettingsError, match="end has an event"):
         ocp.pass_position(20.0)
+
+
+def test_a_speed_bound_at_the_finish_slows_the_minimum_time_run(yaw_free_model, flat_out):
+    # The same minimum-time run, now to pass the finish at no more than 90 % of the
+    # flat-out run's speed there: the train must ease off before it, so it arrives later
+    # than flat out, at the bound (the event binds: the flat-out speed is above it).
+    model, v_max = yaw_free_model, yaw_free_model.train.voltage_max_V
+    t_flat, v_finish = flat_out.journey_time_s, float(flat_out.speed_mps[-1])
+    ocp = TrainOcp(model)
+    ocp.scale_states_like(flat_out)
+    ocp.minimize_time(scale=t_flat)
+    ocp.free_final_time((0.5, 2.0))
+    ocp.at_position(finish_point(model)[1], passed=True, speed_mps=(0.0, 0.9 * v_finish))
+
+    n = int(np.ceil(t_flat / INTERVAL_S))
+    tr = transcribe(ocp, n, INTERVAL_S, 3, resolve_ipopt(IpoptSettings(), model))
+    guess_t = flat_out.time_s[-1] * tr.t_points / tr.t_points[-1]
+    states = np.vstack([np.interp(guess_t, flat_out.time_s, row) for row in flat_out.states])
+    res = tr.solve(
+        tr.guess(states, np.full(len(tr.t_voltage), 0.8 * v_max), None, np.array([1.05])), tr.bounds()
+    )
+
+    speed_end = float(res.states[model.slices()["v"].start + model.ref, -1])
+    # at the bound: inside it by Ipopt's relaxation (1e-8), short of it by the barrier's
+    # slack at the last barrier parameter (measured 1.8e-6 of it)
+    assert 0.9 * v_finish * (1 - 1e-5) <= speed_end <= 0.9 * v_finish * (1 + 1e-8)
+    assert res.time_s[-1] > t_flat + 1e-3
+    assert res.voltage_V.min() < 0.5 * v_max  # it eased off somewhere
