@@ -657,6 +657,10 @@ def inverse(
             output=IntegratorSettings(dt_s=dt, compile=compile),
         )
         _write(result.roundtrip, rs, "inverse", plot, quiet)
+        from rail_ocp.io.files import write_csv
+        from rail_ocp.reports.export import solution_frame
+
+        write_csv(solution_frame(result.nlp), rs.path("inverse_nlp.csv"))  # the NLP's own trajectory
     if not quiet:
         s = result.stats
         console.print(
