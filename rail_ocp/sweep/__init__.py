@@ -1,0 +1,12 @@
+"""Sweeps: studies of many runs on Dask distributed, from a laptop to a cluster.
+
+Pipeline position: above ``ocp`` and ``reports``, below ``cli``. A spec (TOML,
+:mod:`rail_ocp.sweep.spec`) names a command (:data:`rail_ocp.sweep.commands.COMMANDS`) and
+its scenarios; :func:`run` runs them on a Dask cluster and returns one row per scenario.
+"""
+
+from rail_ocp.sweep.commands import COMMANDS, register
+from rail_ocp.sweep.run import run
+from rail_ocp.sweep.spec import Scenario, SpecError, SweepSpec, load_spec, parse_spec
+
+__all__ = ["COMMANDS", "Scenario", "SpecError", "SweepSpec", "load_spec", "parse_spec", "register", "run"]

@@ -1,0 +1,434 @@
+"""The sweep's commands: what one scenario runs, on a worker or in this process.
+
+A command takes the model (built once per worker and model key, see :func:`model_for`),
+the parameter vector with the scenario's changes, and the scenario's settings, and
+returns the run's summary (a JSON-ready dictionary, as ``railocp <command>`` writes it)
+and optionally tables to keep in the run's directory. :data:`COMMANDS` is the registry:
+a new command (``eco``, when it exists) is one :func:`register` call.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.sweep.spec import MODEL_KEYS, is_parameter
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from rail_ocp.model.train_model import TrainModel
+
+__all__ = ["COMMANDS", "Command", "execute", "model_for", "parameter_vector", "register"]
+
+log = logging.getLogger(__name__)
+
+Settings = dict[str, Any]
+Runner = Callable[["TrainModel", np.ndarray, Settings], tuple[dict[str, Any], dict[str, "pd.DataFrame"]]]
+
+
+@dataclass(frozen=True)
+class Command:
+    """A registered sweep command.
+
+    Attributes
+    ----------
+    name
+        Its name in a spec's ``command``.
+    run
+        ``run(model, p, settings) -> (summary, tables)``.
+    settings
+        The settings it takes besides the model keys and the model parameters.
+    figures
+        The summary figures ``--plot`` draws by default.
+    yaw
+        Build the model with yaw states: ``None`` where the fidelity is multibody (as the
+        command line does), ``False`` for a command that never needs them.
+    """
+
+    name: str
+    run: Runner
+    settings: frozenset[str]
+    figures: tuple[str, ...]
+    yaw: bool | None = None
+    accepts_parameters: bool = True
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+COMMANDS: dict[str, Command] = {}
+
+_REFERENCE = ("sigma", "v_des", "profile", "tracking")
+_NLP = (
+    "interval",
+    "window",
+    "degree",
+    "voltage_profile",
+    "regularisation",
+    "linear_solver",
+    "tol",
+    "max_iter",
+)
+
+
+def register(
+    name: str,
+    settings: tuple[str, ...],
+    figures: tuple[str, ...],
+    yaw: bool | None = None,
+    accepts_parameters: bool = True,
+) -> Callable[[Runner], Runner]:
+    """Add a command to :data:`COMMANDS` (a decorator of its runner)."""
+
+    def add(func: Runner) -> Runner:
+        keys = frozenset(settings) | frozenset(MODEL_KEYS)
+        COMMANDS[name] = Command(name, func, keys, figures, yaw, accepts_parameters)
+        return func
+
+    return add
+
+
+# --------------------------------------------------------------------------- models
+
+
+_MODEL_DEFAULTS: dict[str, Any] = {
+    "route": "test",
+    "train": "br232_gondola",
+    "wagons": None,
+    "load": None,
+    "fidelity": "multibody",
+}
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_model(key: tuple[Any, ...], yaw: bool) -> TrainModel:
+    from rail_ocp.model.train_model import ModelOptions, TrainModel
+    from rail_ocp.scenario import load_route
+    from rail_ocp.scenario.consist import load_consist
+
+    route, train, wagons, load, fidelity = key
+    consist = load_consist(train, wagons=wagons, load=load, fidelity=fidelity)
+    return TrainModel(consist, load_route(route), ModelOptions(yaw=yaw))
+
+
+def model_for(settings: Settings, command: Command) -> tuple[TrainModel, bool]:
+    """The model of a scenario, from this process's cache (one build per model key), and
+    whether it came from the cache."""
+    key = tuple(settings.get(k, d) for k, d in _MODEL_DEFAULTS.items())
+    yaw = key[-1] == "multibody" if command.yaw is None else command.yaw
+    hits = _cached_model.cache_info().hits
+    model = _cached_model(key, yaw)
+    return model, _cached_model.cache_info().hits > hits
+
+
+def parameter_vector(model: TrainModel, changes: dict[str, float]) -> np.ndarray:
+    """The model's parameter vector with the scenario's changes (``*`` in a name matches
+    any text: ``"loco.motor* L [H]"`` is every locomotive motor's inductance).
+
+    Raises
+    ------
+    SettingsError
+        A name that matches no parameter, or a value that is not finite.
+    """
+    p = model.p0.copy()
+    for name, value in changes.items():
+        if not math.isfinite(value):
+            raise SettingsError(f"model parameter {name!r} must be finite, got {value}")
+        pattern = re.compile(re.escape(name).replace(r"\*", ".*"))
+        hits = [i for i, n in enumerate(model.parameter_names) if pattern.fullmatch(n)]
+        if not hits:
+            some = ", ".join(repr(n) for n in model.parameter_names[:4])
+            raise SettingsError(
+                f"no model parameter {name!r} in train {model.train.name!r} (its names are like {some})"
+            )
+        p[hits] = value
+    return p
+
+
+# --------------------------------------------------------------------------- settings
+
+
+def _reference(s: Settings) -> Any:
+    from rail_ocp.reference.profiles import ReferenceSettings
+
+    return ReferenceSettings(
+        profile=s.get("profile", "auto"),
+        sigma_per_s=s.get("sigma", 8.0),
+        desired_speed_mps=s.get("v_des"),
+        tracking=s.get("tracking", "speed"),
+    )
+
+
+def _integrator(s: Settings) -> Any:
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    return IntegratorSettings(dt_s=s.get("dt"), compile=s.get("compile"))
+
+
+def _feedback_settings(s: Settings, gain: float | None = None) -> Any:
+    from rail_ocp.simulate.integrate import FeedbackSettings
+
+    return FeedbackSettings(
+        gain_V_per_mps=s.get("gain", 500.0) if gain is None else gain,
+        clip=s.get("clip", True),
+        reference=_reference(s),
+    )
+
+
+def _nlp(s: Settings) -> tuple[Any, Any]:
+    from rail_ocp.ocp.inverse import CollocationSettings, IpoptSettings
+
+    window = s.get("window")
+    col = CollocationSettings(
+        interval_s=s.get("interval"),
+        degree=s.get("degree"),
+        voltage_profile=s.get("voltage_profile", "piecewise_constant"),
+        regularisation=s.get("regularisation", 1e-4),
+        window_s="auto" if window is None else window,
+    )
+    ipopt = IpoptSettings(
+        linear_solver=s.get("linear_solver", "mumps"), tol=s.get("tol"), max_iter=s.get("max_iter")
+    )
+    return col, ipopt
+
+
+def _tables(sol: Any, s: Settings, save: str) -> dict[str, pd.DataFrame]:
+    if save != "solution":
+        return {}
+    from rail_ocp.reports.export import solution_frame
+
+    return {"solution": solution_frame(sol)}
+
+
+# --------------------------------------------------------------------------- commands
+
+
+@register("forward", ("voltage", "dt", "compile"), ("journey_time_s", "energy_J", "max_speed_mps"))
+def _forward(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    from rail_ocp.reports.export import summary
+    from rail_ocp.simulate.integrate import simulate_forward
+
+    voltage = s.get("voltage", 5.6)
+    lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
+    if not lo <= voltage <= hi:
+        raise SettingsError(f"voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
+    sol = simulate_forward(model, voltage, p=p, settings=_integrator(s))
+    return summary(sol), _tables(sol, s, s["_save"])
+
+
+@register(
+    "feedback",
+    ("gain", "clip", "dt", "compile", *_REFERENCE),
+    ("journey_time_s", "energy_J", "max_coupler_force_N", "critical_gain_V_per_mps"),
+)
+def _feedback(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    from rail_ocp.reports.export import summary
+    from rail_ocp.simulate.integrate import simulate_feedback
+    from rail_ocp.simulate.stability import critical_gain, detect_limit_cycle
+
+    fb = _feedback_settings(s)
+    sol = simulate_feedback(model, fb, p=p, settings=_integrator(s))
+    out = summary(sol)
+    section = model.route.sections[0][0]
+    try:
+        k_crit = critical_gain(model, sol.info["desired_speed_mps"], section, p=p)
+    except RuntimeError as exc:  # no steady state to linearise about
+        log.warning("no stability check on %s: %s", section, str(exc).splitlines()[-1])
+        k_crit = None
+    cycle = detect_limit_cycle(sol)
+    out |= {
+        "critical_gain_V_per_mps": k_crit,
+        "limit_cycle": cycle.detected,
+        "voltage_saturated_fraction": cycle.saturated_fraction,
+        "voltage_limit_switches": cycle.limit_switches,
+    }
+    if cycle.detected:  # a mean over a limit cycle is no steady value
+        for row in out["sections"]:
+            for key in ("steady_speed_mps", "steady_voltage_V", "steady_tractive_force_N"):
+                row.pop(key, None)
+    return out, _tables(sol, s, s["_save"])
+
+
+@register(
+    "inverse",
+    ("dt", "compile", *_REFERENCE, *_NLP),
+    ("journey_time_s", "energy_J", "solve_time_s", "ipopt_iterations"),
+)
+def _inverse(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    from rail_ocp.ocp.inverse import solve_inverse
+    from rail_ocp.reports.export import summary
+
+    col, ipopt = _nlp(s)
+    result = solve_inverse(model, _reference(s), col, ipopt, p=p, output=_integrator(s))
+    stats = {k: v for k, v in result.stats.items() if isinstance(v, bool | int | float | str | None)}
+    return summary(result.roundtrip) | stats, _tables(result.roundtrip, s, s["_save"])
+
+
+@register(
+    "compare",
+    ("gain", "sigma", "v_des", "dt", "compile", *_NLP),
+    ("voltage_difference_rms_V", "feedback_energy_J", "inverse_energy_J", "journey_time_difference_s"),
+    accepts_parameters=False,
+)
+def _compare(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    from rail_ocp.ocp.compare import compare, compare_frame
+
+    col, ipopt = _nlp(s)
+    fb = _feedback_settings(s | {"profile": "auto", "tracking": "speed"})
+    cmp = compare(model, fb, col, ipopt, _integrator(s))
+    tables = {"compare": compare_frame(cmp)} if s["_save"] == "solution" else {}
+    return dict(cmp.summary), tables
+
+
+# The window of the simulated check: the oscillation's RMS in [t0, t0 + w] and [t0 + w, t0 + 2w].
+CHECK_START_S = 1.0
+CHECK_WINDOW_S = 2.0
+CHECK_FACTORS = (0.8, 1.25)  # the gains simulated, as fractions of the critical gain
+DECAYING_PER_S = -0.1  # a growth rate below this is a decaying oscillation
+
+
+def oscillation_growth_per_s(time_s: np.ndarray, voltage_V: np.ndarray) -> tuple[float, float]:
+    """Growth rate of the voltage's oscillation about its mean, from its RMS over two
+    consecutive windows (``ln(rms_2 / rms_1) / w``), and the RMS of the second window."""
+
+    def rms(a: float) -> float:
+        keep = (time_s >= a) & (time_s < a + CHECK_WINDOW_S)
+        dev = voltage_V[keep] - voltage_V[keep].mean()
+        return float(np.sqrt(np.mean(dev**2)))
+
+    first, second = rms(CHECK_START_S), rms(CHECK_START_S + CHECK_WINDOW_S)
+    tiny = 1e-300
+    return math.log(max(second, tiny) / max(first, tiny)) / CHECK_WINDOW_S, second
+
+
+@register(
+    "stability",
+    ("gain", "section", "check", "dt", *_REFERENCE),
+    ("critical_gain_V_per_mps",),
+    yaw=False,
+)
+def _stability(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The critical gain of the linearised loop (:func:`critical_gain`) on a section, with
+    and without the current dynamics; with ``check``, the feedback IS simulated at
+    :data:`CHECK_FACTORS` times the critical gain, where the oscillation must decay below
+    it and not decay above it."""
+    from rail_ocp.reference.profiles import Reference
+    from rail_ocp.simulate.integrate import simulate_feedback
+    from rail_ocp.simulate.stability import critical_gain
+
+    section = s.get("section", model.route.sections[0][0])
+    if section not in [name for name, _, _ in model.route.sections]:
+        raise SettingsError(f"route {model.route.name!r} has no section {section!r}")
+    gain = s.get("gain", 500.0)
+    ref = Reference(
+        _reference(s),
+        model.route,
+        model.train.length_m,
+        brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+    )
+    v_ref = ref.desired_speed_mps
+    k_crit = critical_gain(model, v_ref, section, p=p)
+    k_qs = critical_gain(model, v_ref, section, quasi_steady_current=True, p=p)
+    out: dict[str, Any] = {
+        "section": section,
+        "desired_speed_mps": v_ref,
+        "gain_V_per_mps": gain,
+        "critical_gain_V_per_mps": k_crit,
+        "critical_gain_quasi_steady_current_V_per_mps": k_qs,
+        "stable_at_gain": k_crit is None or gain < k_crit,
+    }
+    if s.get("check", False) and k_crit is not None:
+        verdicts = []
+        for label, factor in zip(("below", "above"), CHECK_FACTORS, strict=True):
+            sol = simulate_feedback(
+                model, _feedback_settings(s, factor * k_crit), p=p, settings=_integrator(s)
+            )
+            growth, amplitude = oscillation_growth_per_s(sol.time_s, sol.voltage_V)
+            out[f"check_{label}_gain_V_per_mps"] = factor * k_crit
+            out[f"check_{label}_growth_per_s"] = growth
+            out[f"check_{label}_oscillation_V"] = amplitude
+            verdicts.append(growth < DECAYING_PER_S)
+        out["check_agrees"] = verdicts == [True, False]
+    return out, {}
+
+
+# --------------------------------------------------------------------------- one scenario
+
+
+def _one_line(exc: BaseException) -> str:
+    """The error as one line: a rail_ocp error's message, or another's last line (CasADi
+    puts the cause there)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()] or [""]
+    text = lines[0] if isinstance(exc, RailOcpError) else lines[-1]
+    return f"{type(exc).__name__}: {text}"
+
+
+class _Collect(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return "local"
+
+
+def execute(command: str, settings: Settings, save: str = "summary") -> dict[str, Any]:
+    """Run one scenario; never raises for the scenario's own errors.
+
+    Returns
+    -------
+    dict
+        ``status`` (``"ok"`` or ``"failed"``), ``error`` (one line, or ``None``),
+        ``summary`` (the command's summary), ``tables`` (name -> DataFrame), ``warnings``
+        (the run's logged warnings), ``model_s`` (time to get the model), ``model_cached``,
+        ``run_s`` (the command itself), ``worker``.
+    """
+    cmd = COMMANDS[command]
+    collect = _Collect()
+    logger = logging.getLogger("rail_ocp")
+    logger.addHandler(collect)
+    out: dict[str, Any] = {
+        "status": "ok",
+        "error": None,
+        "summary": {},
+        "tables": {},
+        "worker": _worker_name(),
+    }
+    t0 = time.perf_counter()
+    try:
+        model, cached = model_for(settings, cmd)
+        out["model_cached"] = cached
+        t1 = time.perf_counter()
+        out["model_s"] = t1 - t0
+        changes = {k: float(v) for k, v in settings.items() if is_parameter(k)}
+        if changes and not cmd.accepts_parameters:
+            raise SettingsError(f"the {command} command takes no model parameters, got {', '.join(changes)}")
+        p = parameter_vector(model, changes)
+        summ, tables = cmd.run(model, p, settings | {"_save": save})
+        out["summary"], out["tables"] = summ, tables
+    except Exception as exc:  # a scenario's failure is recorded, the sweep goes on
+        out["status"], out["error"] = "failed", _one_line(exc)
+        out.setdefault("model_s", time.perf_counter() - t0)
+        t1 = t0 + out["model_s"]
+    finally:
+        logger.removeHandler(collect)
+    out["run_s"] = time.perf_counter() - t1
+    out["warnings"] = "; ".join(collect.messages) or None
+    return out

@@ -1,0 +1,257 @@
+"""Running a sweep on Dask distributed: a local cluster, or an existing one by its scheduler.
+
+Every scenario is one Dask task (:func:`rail_ocp.sweep.commands.execute`). A worker keeps
+the models it has built (:func:`rail_ocp.sweep.commands.model_for`), so that a model is
+built once per route, train, wagons, load and fidelity on each worker, and a scenario's
+parameter changes go through the parameter vector. The driver writes each result as it
+arrives: ``DIR/runs/<id>/summary.json``, written atomically and last, is what makes a run
+count as done, so a sweep that is interrupted (Ctrl-C, a crash, a killed driver) resumes
+where it stopped. Failed runs leave ``error.json`` and are run again by the next sweep.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+
+from rail_ocp.io.files import write_atomic, write_csv, write_json
+from rail_ocp.sweep.commands import execute
+from rail_ocp.sweep.spec import Scenario, SweepSpec, load_spec
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+__all__ = ["flatten_summary", "run"]
+
+log = logging.getLogger(__name__)
+
+# Summary entries that repeat the inputs (the route's and train's names) or hold no figure.
+_NOT_FIGURES = ("method", "route", "train", "sections")
+TIMING_COLUMNS = ("model_s", "model_cached", "run_s", "worker", "warnings")
+
+
+def flatten_summary(summ: dict[str, Any]) -> dict[str, Any]:
+    """A summary as one row: scalars as they are, ``sections`` as ``<section>.<key>``,
+    nested tables as ``<name>.<key>``."""
+    row: dict[str, Any] = {}
+    for key, value in summ.items():
+        if key == "sections":
+            for sec in value:
+                for k, v in sec.items():
+                    if k not in ("section", "start_m", "end_m"):
+                        row[f"{sec['section']}.{k}"] = v
+        elif isinstance(value, dict):
+            row |= {f"{key}.{k}": v for k, v in value.items() if not isinstance(v, dict | list)}
+        elif key not in _NOT_FIGURES and not isinstance(value, list):
+            row[key] = value
+    return row
+
+
+def _row(scenario: Scenario, axes: list[str], result: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"id": scenario.id}
+    row |= {axis: scenario.settings.get(axis) for axis in axes}
+    row |= {"status": result["status"], "error": result["error"]}
+    row |= flatten_summary(result["summary"])
+    row |= {k: result.get(k) for k in TIMING_COLUMNS}
+    return row
+
+
+def _done(run_dir: Path) -> dict[str, Any] | None:
+    """The recorded row of a finished run, or ``None`` if it has not finished."""
+    try:
+        return json.loads((run_dir / "summary.json").read_text())["row"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _record(run_dir: Path, scenario: Scenario, row: dict[str, Any], result: dict[str, Any]) -> None:
+    """Write a run's files; ``summary.json`` last, so that it marks a complete run."""
+    for name, table in result["tables"].items():
+        write_csv(table, run_dir / f"{name}.csv")
+    doc = {"id": scenario.id, "command": scenario.command, "settings": scenario.settings, "row": row}
+    if result["status"] == "ok":
+        write_json(doc | {"summary": result["summary"]}, run_dir / "summary.json")
+        (run_dir / "error.json").unlink(missing_ok=True)
+    else:
+        write_json(doc, run_dir / "error.json")
+
+
+@contextlib.contextmanager
+def _connect(client: Client | None, scheduler: str | None, workers: int | None) -> Iterator[Client]:
+    """The client to run on: the caller's, one connected to ``scheduler``, or a new local
+    cluster of ``workers`` processes (one thread each), closed afterwards."""
+    if client is not None:
+        yield client
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler) as remote:
+            log.info("Dask scheduler %s: %d workers", scheduler, len(remote.scheduler_info()["workers"]))
+            yield remote
+        return
+    n = workers or os.cpu_count() or 1
+    with (
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as local,
+    ):
+        if "dashboard" in cluster.scheduler.services:
+            log.info("Dask local cluster of %d workers; dashboard at %s", n, local.dashboard_link)
+        else:
+            log.info("Dask local cluster of %d workers (no dashboard: it needs bokeh)", n)
+        yield local
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool, total: int) -> Iterator[Any]:
+    """A rich progress bar on stderr with counts, failures and an ETA (or nothing)."""
+    if not enabled:
+        yield lambda failed: None
+        return
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    columns = (
+        TextColumn("sweep"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[failed]} failed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=Console(stderr=True)) as bar:
+        task = bar.add_task("sweep", total=total, failed=0)
+        yield lambda failed: bar.update(task, advance=1, failed=failed)
+
+
+def run(
+    spec: SweepSpec | str | Path,
+    client: Client | None = None,
+    out: str | Path | None = None,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = False,
+) -> pd.DataFrame:
+    """Run every scenario of a sweep and return one row per scenario, in the spec's order.
+
+    Parameters
+    ----------
+    spec
+        A validated spec, or the path of a spec TOML file.
+    client
+        A Dask ``Client`` to run on; ``None`` connects to ``scheduler`` or starts a local
+        cluster.
+    out
+        Directory of the results: ``results.parquet``, ``results.csv`` and ``runs/<id>/``.
+        Runs already finished there are not run again. ``None``: nothing is written and
+        everything runs.
+    scheduler
+        Address of an existing Dask scheduler (``tcp://host:8786``), used when ``client``
+        is ``None``. Its workers need rail_ocp installed.
+    workers
+        Worker processes of the local cluster (default: one per core).
+    progress
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``id``, a column per axis (named as in the spec), ``status`` (``ok`` or
+        ``failed``), ``error``, the figures of the run's summary, and the timings
+        ``model_s``, ``run_s``, ``model_cached`` and ``worker`` (with ``warnings``).
+    """
+    if not isinstance(spec, SweepSpec):
+        spec = load_spec(spec)
+    out = None if out is None else Path(out)
+    scenarios = spec.scenarios()
+    axes = spec.axes
+    rows: dict[str, dict[str, Any]] = {}
+    if out is not None:
+        for s in scenarios:
+            row = _done(out / "runs" / s.id)
+            if row is not None:
+                rows[s.id] = row
+    pending = list({s.id: s for s in scenarios if s.id not in rows}.values())
+    log.info(
+        "sweep %s: %d scenarios, %d already done, %d to run",
+        spec.name, len(scenarios), len(rows), len(pending),
+    )  # fmt: skip
+    if pending:
+        _run_pending(spec, pending, axes, rows, out, client, scheduler, workers, progress)
+    frame = pd.DataFrame([rows[s.id] for s in scenarios])
+    if out is not None:
+        write_atomic(out / "results.parquet", lambda tmp: frame.to_parquet(tmp, index=False))
+        write_csv(frame, out / "results.csv")
+    failed = int((frame["status"] != "ok").sum()) if len(frame) else 0
+    log.info("sweep %s: %d ok, %d failed", spec.name, len(frame) - failed, failed)
+    return frame
+
+
+def _run_pending(
+    spec: SweepSpec, pending: list[Scenario], axes: list[str], rows: dict[str, dict[str, Any]],
+    out: Path | None, client: Client | None, scheduler: str | None, workers: int | None, progress: bool,
+) -> None:  # fmt: skip
+    """Submit the pending scenarios, and record each result as it arrives."""
+    from distributed import as_completed
+
+    save = spec.save
+    with _connect(client, scheduler, workers) as c, _progress(progress, len(pending)) as tick:
+        futures = []
+        for s in pending:
+            fut = c.submit(execute, s.command, s.settings, save, key=f"{s.command}-{s.id}", pure=False)
+            futures.append((fut, s))
+        scenario_of = {fut.key: s for fut, s in futures}
+        failed = 0
+        started = time.perf_counter()
+        try:
+            for fut in as_completed([f for f, _ in futures]):
+                scenario = scenario_of[fut.key]
+                _take(fut, scenario, axes, rows, out)
+                failed += rows[scenario.id]["status"] != "ok"
+                tick(failed)
+        except BaseException:  # Ctrl-C, a lost scheduler: what has finished is on disk already
+            c.cancel([f for f, _ in futures])
+            raise
+        log.info("sweep: %d runs in %.2f s", len(futures), time.perf_counter() - started)
+
+
+def _take(
+    fut: Any, scenario: Scenario, axes: list[str], rows: dict[str, dict[str, Any]], out: Path | None
+) -> None:
+    try:
+        result = fut.result()
+    except Exception as exc:  # the task itself was lost (a worker died, a scheduler error)
+        msg = [ln for ln in str(exc).splitlines() if ln.strip()] or [""]
+        result = {
+            "status": "failed",
+            "error": f"{type(exc).__name__}: {msg[-1]}",
+            "summary": {},
+            "tables": {},
+        }
+    row = _row(scenario, axes, result)
+    rows[scenario.id] = row
+    if out is not None:
+        _record(out / "runs" / scenario.id, scenario, row, result)

@@ -1,0 +1,348 @@
+"""The sweep specification: a TOML file validated with pydantic.
+
+A spec names a command and its scenarios::
+
+    [sweep]                     # the command and the defaults of every scenario
+    command = "feedback"
+    route = "test"
+    train = "br232_gondola"
+
+    [grid]                      # the product of these axes
+    gain = [100, 200, 500, 1000]
+    "loco.carbody mass [kg]" = [2.5, 2.8, 3.1]
+
+    [[cases]]                   # scenarios listed one by one
+    gain = 300
+    wagons = 2
+
+    [random]                    # samples from stated distributions, for every grid point
+    seed = 1
+    samples = 20
+    "wagon.container mass [kg]" = { distribution = "uniform", low = 2.0, high = 3.0 }
+
+The scenarios, in this order, are the ``[[cases]]``, then every point of the ``[grid]``
+product (the last axis varying fastest) combined with every ``[random]`` sample. An axis
+is a setting of the command (``gain``, ``voltage``, ``sigma``, ...), a model key (``route``,
+``train``, ``wagons``, ``load``, ``fidelity``) or a model parameter by its name in the
+parameter vector (:attr:`rail_ocp.model.train_model.TrainModel.parameter_names`; every
+name ends in its unit in brackets). A ``*`` in a parameter name matches any text, so that
+``"loco.motor* L [H]"`` sets the inductance of every motor of the locomotive.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from rail_ocp.errors import RailOcpError
+
+__all__ = ["Scenario", "SpecError", "SweepSpec", "load_spec", "parse_spec"]
+
+Scalar = bool | int | float | str
+
+# The settings every command takes: they choose the model (built once per worker and key).
+MODEL_KEYS: dict[str, type] = {"route": str, "train": str, "wagons": int, "load": str, "fidelity": str}
+
+# Every setting a command may take, with its type; a command declares which of them it uses.
+SETTING_TYPES: dict[str, type] = {
+    **MODEL_KEYS,
+    "voltage": float,
+    "gain": float,
+    "sigma": float,
+    "v_des": float,
+    "profile": str,
+    "tracking": str,
+    "clip": bool,
+    "dt": float,
+    "compile": bool,
+    "interval": float,
+    "window": float,
+    "degree": int,
+    "voltage_profile": str,
+    "regularisation": float,
+    "linear_solver": str,
+    "tol": float,
+    "max_iter": int,
+    "trip_time": float,
+    "time_reserve": float,
+    "section": str,
+    "check": bool,
+}
+
+# Keys of [sweep] that describe the sweep itself, not a scenario.
+SWEEP_KEYS = ("command", "name", "plot", "save")
+
+
+class SpecError(RailOcpError, ValueError):
+    """A sweep spec is malformed: the message names the file and the field."""
+
+    def __init__(self, source: str | Path, field_name: str, message: str) -> None:
+        self.source = str(source)
+        self.field = field_name
+        super().__init__(f"{source}: field '{field_name}': {message}")
+
+
+def is_parameter(key: str) -> bool:
+    """Whether an axis names a model parameter (every parameter name ends in ``[unit]``)."""
+    return key.endswith("]") and "[" in key
+
+
+class PlotSpec(BaseModel):
+    """``[sweep.plot]``: which summary figures ``--plot`` draws, and levels to mark."""
+
+    model_config = ConfigDict(extra="forbid")
+    figures: list[str] | None = None
+    contours: dict[str, list[float]] = Field(default_factory=dict)
+
+
+class Uniform(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    distribution: Literal["uniform"]
+    low: float
+    high: float
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[float]:
+        return rng.uniform(self.low, self.high, n).tolist()
+
+
+class LogUniform(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    distribution: Literal["loguniform"]
+    low: Annotated[float, Field(gt=0)]
+    high: Annotated[float, Field(gt=0)]
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[float]:
+        return np.exp(rng.uniform(np.log(self.low), np.log(self.high), n)).tolist()
+
+
+class Normal(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    distribution: Literal["normal"]
+    mean: float
+    std: Annotated[float, Field(ge=0)]
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[float]:
+        return rng.normal(self.mean, self.std, n).tolist()
+
+
+class Choice(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    distribution: Literal["choice"]
+    values: Annotated[list[Scalar], Field(min_length=1)]
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[Scalar]:
+        return [self.values[i] for i in rng.integers(0, len(self.values), n)]
+
+
+Distribution = Annotated[Uniform | LogUniform | Normal | Choice, Field(discriminator="distribution")]
+
+
+class RandomSpec(BaseModel):
+    """``[random]``: ``samples`` draws of every axis from its distribution, seeded."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int
+    samples: Annotated[int, Field(ge=1)]
+    axes: dict[str, Distribution]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _collect_axes(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "axes" not in data:
+            data = dict(data)
+            data["axes"] = {k: data.pop(k) for k in list(data) if k not in ("seed", "samples")}
+        return data
+
+    def draws(self) -> list[dict[str, Scalar]]:
+        """The samples in order, axis by axis from one generator (same seed, same draws)."""
+        rng = np.random.default_rng(self.seed)
+        columns = {name: dist.sample(rng, self.samples) for name, dist in self.axes.items()}
+        return [{name: col[i] for name, col in columns.items()} for i in range(self.samples)]
+
+
+class SweepSpec(BaseModel):
+    """A validated sweep: the command, the defaults and the scenarios' axes.
+
+    Attributes
+    ----------
+    command
+        A command of :data:`rail_ocp.sweep.commands.COMMANDS`.
+    name
+        The study's name (default: the file's stem).
+    defaults
+        The other keys of ``[sweep]``: settings every scenario starts from.
+    grid, cases, random
+        The axes, as described in the module docstring.
+    plot
+        What ``--plot`` draws.
+    save
+        ``"summary"``: each run's directory keeps its summary; ``"solution"``: also its
+        time series (the table ``railocp <command>`` writes).
+    source
+        The file the spec came from (for error messages).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    command: str
+    name: str = "sweep"
+    defaults: dict[str, Scalar] = Field(default_factory=dict)
+    grid: dict[str, Annotated[list[Scalar], Field(min_length=1)]] = Field(default_factory=dict)
+    cases: list[dict[str, Scalar]] = Field(default_factory=list)
+    random: RandomSpec | None = None
+    plot: PlotSpec = Field(default_factory=PlotSpec)
+    save: Literal["summary", "solution"] = "summary"
+    source: str = "<spec>"
+
+    @property
+    def axes(self) -> list[str]:
+        """Every swept key, in the order the spec names them (cases, grid, random)."""
+        keys = [k for case in self.cases for k in case] + list(self.grid)
+        keys += list(self.random.axes) if self.random else []
+        return list(dict.fromkeys(keys))
+
+    def scenarios(self) -> list[Scenario]:
+        """Every scenario in the spec's order (see the module docstring)."""
+        points: list[dict[str, Scalar]] = [dict(c) for c in self.cases]
+        draws = self.random.draws() if self.random else [{}]
+        if self.grid or self.random:
+            for values in itertools.product(*self.grid.values()):
+                for draw in draws:
+                    points.append(dict(zip(self.grid, values, strict=True)) | draw)
+        return [Scenario(self.command, self.defaults | point, tuple(point)) for point in points]
+
+
+class Scenario:
+    """One run: the command and its complete settings (defaults merged with the axes).
+
+    Parameters
+    ----------
+    command
+        The command's name.
+    settings
+        Every setting of the run, model parameters included.
+    swept
+        The keys that came from an axis (the rest are the spec's defaults).
+    """
+
+    def __init__(self, command: str, settings: dict[str, Scalar], swept: tuple[str, ...] = ()) -> None:
+        self.command = command
+        self.settings = dict(settings)
+        self.swept = swept
+
+    @property
+    def id(self) -> str:
+        """A digest of the command and settings: the same scenario always has the same id."""
+        text = json.dumps({"command": self.command, **self.settings}, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The model-parameter settings, by parameter-vector name (or pattern)."""
+        return {k: float(v) for k, v in self.settings.items() if is_parameter(k)}
+
+    def __repr__(self) -> str:
+        return f"Scenario({self.command!r}, {self.settings!r})"
+
+
+def _field(loc: tuple[Any, ...], section: str) -> str:
+    parts = [section] + [str(p) for p in loc if p not in ("axes",)]
+    return ".".join(parts) if len(parts) < 2 else parts[0] + "." + ".".join(parts[1:])
+
+
+def _check_value(source: str, field_name: str, key: str, value: Any) -> None:
+    if is_parameter(key):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SpecError(source, field_name, f"a model parameter takes a number, got {value!r}")
+        return
+    kind = SETTING_TYPES[key]
+    ok = {
+        str: isinstance(value, str),
+        bool: isinstance(value, bool),
+        int: isinstance(value, int) and not isinstance(value, bool),
+        float: isinstance(value, int | float) and not isinstance(value, bool),
+    }[kind]
+    if not ok:
+        raise SpecError(source, field_name, f"expected {kind.__name__}, got {value!r}")
+
+
+def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec:
+    """Validate a spec given as a dictionary (the TOML file's content).
+
+    Raises
+    ------
+    SpecError
+        An unknown section, command or axis, a value of the wrong type, an empty axis.
+    """
+    from rail_ocp.sweep.commands import COMMANDS
+
+    source = str(source)
+    unknown = set(data) - {"sweep", "grid", "cases", "random"}
+    if unknown:
+        raise SpecError(source, sorted(unknown)[0], "unknown section; expected sweep, grid, cases, random")
+    head = data.get("sweep")
+    if not isinstance(head, dict) or "command" not in head:
+        raise SpecError(source, "sweep.command", "missing: the spec needs [sweep] with a command")
+    command = head["command"]
+    if command not in COMMANDS:
+        raise SpecError(
+            source, "sweep.command", f"unknown command {command!r}; known: {', '.join(sorted(COMMANDS))}"
+        )
+    fields = {
+        "command": command,
+        "name": head.get("name", Path(source).stem if source != "<spec>" else "sweep"),
+        "defaults": {k: v for k, v in head.items() if k not in SWEEP_KEYS},
+        "grid": data.get("grid", {}),
+        "cases": data.get("cases", []),
+        "random": data.get("random"),
+        "plot": head.get("plot", {}),
+        "save": head.get("save", "summary"),
+        "source": source,
+    }
+    try:
+        spec = SweepSpec.model_validate(fields)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = err["loc"]
+        section = {"defaults": "sweep", "plot": "sweep.plot"}.get(str(loc[0]), str(loc[0]))
+        raise SpecError(source, _field(loc[1:], section), err["msg"]) from None
+    accepted = COMMANDS[command].settings
+    where: list[tuple[str, str, Any]] = [(f"sweep.{k}", k, v) for k, v in spec.defaults.items()]
+    where += [(f"grid.{k}[{i}]", k, v) for k, vs in spec.grid.items() for i, v in enumerate(vs)]
+    where += [(f"cases[{i}].{k}", k, v) for i, c in enumerate(spec.cases) for k, v in c.items()]
+    if spec.random:
+        for k, dist in spec.random.axes.items():
+            if isinstance(dist, Choice):
+                where += [(f"random.{k}", k, v) for v in dist.values]
+            else:  # a continuous distribution draws floats
+                where.append((f"random.{k}", k, 0.0))
+    for field_name, key, value in where:
+        if not (is_parameter(key) or key in accepted):
+            known = ", ".join(sorted(accepted))
+            raise SpecError(
+                source,
+                field_name,
+                f"the {command} command takes no setting {key!r}; it takes {known}, "
+                "and model parameters by name ('loco.carbody mass [kg]')",
+            )
+        _check_value(source, field_name, key, value)
+    return spec
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep spec from a TOML file."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(path, "-", f"not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise SpecError(path, "-", f"cannot read file ({exc.strerror})") from None
+    return parse_spec(data, path)
