@@ -539,6 +539,47 @@ def sweep_gain(
     )
 
 
+@app.command("sweep")
+@_fail_cleanly
+def sweep_command(
+    spec: Annotated[Path, typer.Argument(help="The sweep's spec, a TOML file (see README: Sweeps).")],
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="An existing Dask scheduler, tcp://host:8786.")
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", "-n", min=1, help="Local worker processes (default: one per core)."),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Results directory (default: results/sweeps/<name>).")
+    ] = None,
+    plot: PlotOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Run a study of many scenarios on Dask; rerun to resume (finished runs are kept)."""
+    from rail_ocp.sweep import load_spec, run
+    from rail_ocp.sweep.plot import plot_results
+
+    _setup_logging(quiet)
+    study = load_spec(spec)
+    out = out if out is not None else Path("results") / "sweeps" / study.name
+    _check_out(out)
+    try:
+        frame = run(study, out=out, scheduler=scheduler, workers=workers, progress=not quiet)
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted: the finished runs are kept in {out}/runs; rerun to resume")
+        raise typer.Exit(130) from None
+    figures = plot_results(frame, study, out) if plot else []
+    if not quiet:
+        failed = frame[frame["status"] != "ok"]
+        console.print(
+            f"{len(frame) - len(failed)} ok, {len(failed)} failed; wrote {out / 'results.parquet'}, "
+            f"{out / 'results.csv'}" + (f" and {len(figures)} figures" if figures else "")
+        )
+        for _, row in failed.head(5).iterrows():
+            console.print(f"failed {row['id']}: {escape(str(row['error']))}", highlight=False)
+
+
 @app.command()
 @_fail_cleanly
 def reproduce(

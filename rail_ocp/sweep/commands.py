@@ -288,9 +288,9 @@ def _compare(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     return dict(cmp.summary), tables
 
 
-# The window of the simulated check: the oscillation's RMS in [t0, t0 + w] and [t0 + w, t0 + 2w].
+# The simulated check: the voltage oscillation's RMS over [t0, t0 + w] and [t0 + w, t0 + 2w].
 CHECK_START_S = 1.0
-CHECK_WINDOW_S = 2.0
+CHECK_WINDOW_S = 1.0
 CHECK_FACTORS = (0.8, 1.25)  # the gains simulated, as fractions of the critical gain
 DECAYING_PER_S = -0.1  # a growth rate below this is a decaying oscillation
 
@@ -309,10 +309,25 @@ def oscillation_growth_per_s(time_s: np.ndarray, voltage_V: np.ndarray) -> tuple
     return math.log(max(second, tiny) / max(first, tiny)) / CHECK_WINDOW_S, second
 
 
+def _check_model(model: TrainModel, v_ref_mps: float, sigma_per_s: float) -> TrainModel:
+    """The model on its route cut short: the run ends a little after the check's windows
+    (past its critical gain the loop chatters between the voltage limits, and CVODES's
+    steps through the chattering make a whole route take minutes)."""
+    from dataclasses import replace
+
+    from rail_ocp.model.train_model import TrainModel
+
+    t_end = CHECK_START_S + 2 * CHECK_WINDOW_S + 1.0 / sigma_per_s + 0.5
+    route = model.route
+    finish = route.start_rear_position_m + v_ref_mps * t_end
+    short = replace(route, finish_position_m=finish, finish_body="rear")
+    return TrainModel(model.train, short, model.options)
+
+
 @register(
     "stability",
     ("gain", "section", "check", "dt", *_REFERENCE),
-    ("critical_gain_V_per_mps",),
+    ("critical_gain_V_per_mps", "gain_margin"),
     yaw=False,
 )
 def _stability(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -344,13 +359,14 @@ def _stability(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str,
         "critical_gain_V_per_mps": k_crit,
         "critical_gain_quasi_steady_current_V_per_mps": k_qs,
         "stable_at_gain": k_crit is None or gain < k_crit,
+        "gain_margin": None if k_crit is None else k_crit / gain,
     }
     if s.get("check", False) and k_crit is not None:
         verdicts = []
+        short = _check_model(model, v_ref, s.get("sigma", 8.0))
         for label, factor in zip(("below", "above"), CHECK_FACTORS, strict=True):
-            sol = simulate_feedback(
-                model, _feedback_settings(s, factor * k_crit), p=p, settings=_integrator(s)
-            )
+            fb = _feedback_settings(s, factor * k_crit)
+            sol = simulate_feedback(short, fb, p=p, settings=_integrator(s))
             growth, amplitude = oscillation_growth_per_s(sol.time_s, sol.voltage_V)
             out[f"check_{label}_gain_V_per_mps"] = factor * k_crit
             out[f"check_{label}_growth_per_s"] = growth
