@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
-from rail_ocp.sweep.spec import MODEL_KEYS, is_parameter
+from rail_ocp.sweep.keys import MODEL_KEYS, is_parameter
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -42,39 +42,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from rail_ocp.errors import RailOcpError
+from rail_ocp.sweep.commands import COMMANDS
+from rail_ocp.sweep.keys import SETTING_TYPES, is_parameter
 
 __all__ = ["Scenario", "SpecError", "SweepSpec", "load_spec", "parse_spec"]
 
 Scalar = bool | int | float | str
-
-# The settings every command takes: they choose the model (built once per worker and key).
-MODEL_KEYS: dict[str, type] = {"route": str, "train": str, "wagons": int, "load": str, "fidelity": str}
-
-# Every setting a command may take, with its type; a command declares which of them it uses.
-SETTING_TYPES: dict[str, type] = {
-    **MODEL_KEYS,
-    "voltage": float,
-    "gain": float,
-    "sigma": float,
-    "v_des": float,
-    "profile": str,
-    "tracking": str,
-    "clip": bool,
-    "dt": float,
-    "compile": bool,
-    "interval": float,
-    "window": float,
-    "degree": int,
-    "voltage_profile": str,
-    "regularisation": float,
-    "linear_solver": str,
-    "tol": float,
-    "max_iter": int,
-    "trip_time": float,
-    "time_reserve": float,
-    "section": str,
-    "check": bool,
-}
 
 # Keys of [sweep] that describe the sweep itself, not a scenario.
 SWEEP_KEYS = ("command", "name", "plot", "save")
@@ -87,11 +60,6 @@ class SpecError(RailOcpError, ValueError):
         self.source = str(source)
         self.field = field_name
         super().__init__(f"{source}: field '{field_name}': {message}")
-
-
-def is_parameter(key: str) -> bool:
-    """Whether an axis names a model parameter (every parameter name ends in ``[unit]``)."""
-    return key.endswith("]") and "[" in key
 
 
 class PlotSpec(BaseModel):
@@ -280,8 +248,6 @@ def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec
     SpecError
         An unknown section, command or axis, a value of the wrong type, an empty axis.
     """
-    from rail_ocp.sweep.commands import COMMANDS
-
     source = str(source)
     unknown = set(data) - {"sweep", "grid", "cases", "random"}
     if unknown:
