@@ -557,8 +557,11 @@ def sweep_command(
     quiet: QuietOpt = False,
 ) -> None:
     """Run a study of many scenarios on Dask; rerun to resume (finished runs are kept)."""
-    from rail_ocp.sweep import load_spec, run
-    from rail_ocp.sweep.plot import plot_results
+    try:
+        from rail_ocp.sweep import load_spec, run
+        from rail_ocp.sweep.plot import plot_results
+    except ModuleNotFoundError as exc:
+        raise SettingsError(f"the sweep needs {exc.name}: pip install 'rail_ocp[sweep]'") from None
 
     _setup_logging(quiet)
     study = load_spec(spec)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
+from rail_ocp.errors import RailOcpError
 from rail_ocp.io.files import write_atomic, write_csv, write_json
 from rail_ocp.sweep.commands import execute
 from rail_ocp.sweep.spec import Scenario, SweepSpec, load_spec
@@ -91,7 +92,10 @@ def _connect(client: Client | None, scheduler: str | None, workers: int | None) 
     if client is not None:
         yield client
         return
-    from distributed import Client, LocalCluster
+    try:
+        from distributed import Client, LocalCluster
+    except ModuleNotFoundError:
+        raise RailOcpError("the sweep runs on Dask: pip install 'rail_ocp[sweep]'") from None
 
     if scheduler is not None:
         with Client(scheduler) as remote:
@@ -215,10 +219,10 @@ def _run_pending(
     out: Path | None, client: Client | None, scheduler: str | None, workers: int | None, progress: bool,
 ) -> None:  # fmt: skip
     """Submit the pending scenarios, and record each result as it arrives."""
-    from distributed import as_completed
-
     save = spec.save
     with _connect(client, scheduler, workers) as c, _progress(progress, len(pending)) as tick:
+        from distributed import as_completed
+
         futures = []
         for s in pending:
             fut = c.submit(execute, s.command, s.settings, save, key=f"{s.command}-{s.id}", pure=False)
