@@ -77,16 +77,30 @@ def plot_results(frame: pd.DataFrame, spec: SweepSpec, out: Path) -> list[Path]:
 def _heat_map(
     fig: object, ax: object, rows: pd.DataFrame, axes: list[str], name: str, levels: list[float]
 ) -> None:
+    """A heat map with each cell's value written in it (up to 12 x 12 cells); the colour
+    range reaches every marked level, drawn on the colour bar and, where the map crosses
+    it, as a contour."""
+    from matplotlib.colors import LogNorm, Normalize
+
     x_axis, y_axis = axes
     table = rows.pivot_table(index=y_axis, columns=x_axis, values=name, aggfunc="mean")
-    xs, ys = table.columns.to_numpy(float), table.index.to_numpy(float)
-    mesh = ax.pcolormesh(xs, ys, table.to_numpy(float), shading="nearest", cmap="viridis")
+    xs, ys, zs = table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy(float)
+    lo, hi = min([np.nanmin(zs), *levels]), max([np.nanmax(zs), *levels])
+    norm = LogNorm(lo, hi) if lo > 0 and hi / lo > 3 else Normalize(lo, hi)
+    mesh = ax.pcolormesh(xs, ys, zs, shading="nearest", cmap="viridis", norm=norm)
     bar = fig.colorbar(mesh, ax=ax, label=name)
     for level in levels:
         bar.ax.axhline(level, color="tab:red", lw=2)
-        if len(xs) > 1 and len(ys) > 1 and np.nanmin(table) < level < np.nanmax(table):
-            cs = ax.contour(xs, ys, table.to_numpy(float), levels=[level], colors="tab:red")
+        bar.ax.text(-0.15, level, f"{level:g}", color="tab:red", ha="right", va="center", fontsize=8,
+                    transform=bar.ax.get_yaxis_transform())  # fmt: skip
+        if len(xs) > 1 and len(ys) > 1 and np.nanmin(zs) < level < np.nanmax(zs):
+            cs = ax.contour(xs, ys, zs, levels=[level], colors="tab:red")
             ax.clabel(cs, fmt=f"{level:g}")
+    if zs.shape[0] <= 12 and zs.shape[1] <= 12:
+        for i, y in enumerate(ys):
+            for j, x in enumerate(xs):
+                if np.isfinite(zs[i, j]):
+                    ax.text(x, y, f"{zs[i, j]:.4g}", ha="center", va="center", fontsize=6, color="w")
     ax.set(xlabel=x_axis, ylabel=y_axis)
     ax.set_xscale("log" if _log_scale(xs) else "linear")
     ax.set_yscale("log" if _log_scale(ys) else "linear")
