@@ -9,6 +9,7 @@ The pipeline, one sub-package per stage, each importing only those before it::
       ->  simulate (forward, feedback IS, stability)
       ->  ocp (collocation NLP with Ipopt: the exact inverse; compare)
       ->  reports (export tables, plots, paper reproduction, line report)
+      ->  sweep (studies of many runs on Dask)
       ->  cli (typer)
 
 See README.md for the command line.
