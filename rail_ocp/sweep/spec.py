@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -302,13 +301,9 @@ def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep spec from a TOML file."""
+    """Read and validate a sweep spec from a TOML file (a file that cannot be read or is
+    not TOML raises :class:`rail_ocp.scenario.ScenarioError`, a bad spec :class:`SpecError`)."""
+    from rail_ocp.scenario.loader import _read_toml
+
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(path, "-", f"not valid TOML ({exc})") from None
-    except OSError as exc:
-        raise SpecError(path, "-", f"cannot read file ({exc.strerror})") from None
-    return parse_spec(data, path)
+    return parse_spec(_read_toml(path, "sweep"), path)
