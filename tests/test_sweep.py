@@ -185,6 +185,23 @@ def test_killed_sweep_resumes(tmp_path, client):
     assert set(ran_now["worker"]) <= set(client.scheduler_info()["workers"])
 
 
+def test_cases_come_first_then_the_grid_and_no_axes_is_one_scenario():
+    spec = parse_spec(
+        {
+            "sweep": {"command": "feedback", "sigma": 7.0},
+            "cases": [{"gain": 50.0, "wagons": 2}],
+            "grid": {"gain": [100.0, 200.0], "fidelity": ["point", "vehicle"]},
+        }
+    )
+    got = [s.settings for s in spec.scenarios()]
+    assert got == [{"sigma": 7.0, "gain": 50.0, "wagons": 2}] + [
+        {"sigma": 7.0, "gain": g, "fidelity": f} for g in (100.0, 200.0) for f in ("point", "vehicle")
+    ]
+    assert spec.axes == ["gain", "wagons", "fidelity"]
+    alone = parse_spec({"sweep": {"command": "forward", "voltage": 5.0}}).scenarios()
+    assert [s.settings for s in alone] == [{"voltage": 5.0}]
+
+
 def test_random_samples_are_seeded_and_in_range():
     data = {
         "sweep": {"command": "feedback"},

@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import time
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -224,8 +225,9 @@ def _run_pending(
         from distributed import as_completed
 
         futures = []
+        token = uuid.uuid4().hex[:8]  # this sweep's tasks, whatever the cluster still holds
         for s in pending:
-            fut = c.submit(execute, s.command, s.settings, save, key=f"{s.command}-{s.id}", pure=False)
+            fut = c.submit(execute, s.command, s.settings, save, key=f"{s.command}-{s.id}-{token}")
             futures.append((fut, s))
         scenario_of = {fut.key: s for fut, s in futures}
         failed = 0

@@ -21,7 +21,8 @@ A spec names a command and its scenarios::
     "wagon.container mass [kg]" = { distribution = "uniform", low = 2.0, high = 3.0 }
 
 The scenarios, in this order, are the ``[[cases]]``, then every point of the ``[grid]``
-product (the last axis varying fastest) combined with every ``[random]`` sample. An axis
+product (the last axis varying fastest) combined with every ``[random]`` sample; a spec
+without axes is the one scenario of its defaults. An axis
 is a setting of the command (``gain``, ``voltage``, ``sigma``, ...), a model key (``route``,
 ``train``, ``wagons``, ``load``, ``fidelity``) or a model parameter by its name in the
 parameter vector (:attr:`rail_ocp.model.train_model.TrainModel.parameter_names`; every
@@ -182,6 +183,7 @@ class SweepSpec(BaseModel):
             for values in itertools.product(*self.grid.values()):
                 for draw in draws:
                     points.append(dict(zip(self.grid, values, strict=True)) | draw)
+        points = points or [{}]  # no axes: the one scenario of the defaults
         return [Scenario(self.command, self.defaults | point, tuple(point)) for point in points]
 
 
