@@ -269,3 +269,28 @@ def test_unknown_parameter_fails_its_scenario_only():
     assert res["error"].startswith("SettingsError: no model parameter 'loco.carbody mass [kg]' in train")
     res = execute("forward", {"fidelity": "point", "loco.motor* L [H]": 2e-3})
     assert res["status"] == "ok"
+
+
+def test_plot_lines_for_one_axis_and_a_heat_map_for_two(tmp_path):
+    from rail_ocp.sweep.plot import plot_results
+
+    spec = parse_spec(
+        {
+            "sweep": {"command": "stability", "plot": {"contours": {"critical_gain_V_per_mps": [500.0]}}},
+            "grid": {"gain": [100.0, 200.0, 400.0], "loco.motor* L [H]": [1e-3, 1e-2]},
+        }
+    )
+    frame = pd.DataFrame(
+        [
+            {"gain": g, "loco.motor* L [H]": L, "status": "ok", "critical_gain_V_per_mps": 1e3 * g * L}
+            for g in (100.0, 200.0, 400.0)
+            for L in (1e-3, 1e-2)
+        ]
+    )
+    heat = plot_results(frame, spec, tmp_path / "two")
+    assert [p.name for p in heat] == ["critical_gain_V_per_mps.png"] and heat[0].stat().st_size > 0
+    one = parse_spec({"sweep": {"command": "stability"}, "grid": {"gain": [100.0, 200.0, 400.0]}})
+    lines = plot_results(frame[frame["loco.motor* L [H]"] == 1e-3], one, tmp_path / "one")
+    assert [p.name for p in lines] == ["critical_gain_V_per_mps.png"]
+    # gain_margin is none of these results' columns: no figure of it
+    assert not (tmp_path / "two" / "gain_margin.png").exists()
