@@ -15,7 +15,7 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,6 +53,9 @@ class Command:
     yaw
         Build the model with yaw states: ``None`` where the fidelity is multibody (as the
         command line does), ``False`` for a command that never needs them.
+    accepts_parameters
+        Whether the runner applies model-parameter changes (``compare`` cannot: it
+        takes no parameter vector).
     """
 
     name: str
@@ -61,7 +64,6 @@ class Command:
     figures: tuple[str, ...]
     yaw: bool | None = None
     accepts_parameters: bool = True
-    meta: dict[str, Any] = field(default_factory=dict)
 
 
 COMMANDS: dict[str, Command] = {}
