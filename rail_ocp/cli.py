@@ -33,7 +33,14 @@ RouteOpt = Annotated[
         help="Route name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file.",
     ),
 ]
-TrainOpt = Annotated[str, typer.Option("--train", "-t", help="Train name or path to a TOML file.")]
+TrainOpt = Annotated[
+    str,
+    typer.Option(
+        "--train",
+        "-t",
+        help="Train name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file.",
+    ),
+]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Directory for the CSV, JSON and PNG files.")]
 PlotOpt = Annotated[bool, typer.Option("--plot/--no-plot", help="Also write PNG figures.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
@@ -600,11 +607,15 @@ def route_command(
 def list_scenarios() -> None:
     """List the shipped routes and trains."""
     from rail_ocp.scenario import known_routes, known_trains
+    from rail_ocp.scenario.journey import known_journeys
     from rail_ocp.scenario.ttobench import known_ttobench
+    from rail_ocp.scenario.ttobench_train import known_ttobench_trains
 
     console.print("routes: " + ", ".join(known_routes()))
     console.print("TTOBench tracks (--route ttobench:<ID>): " + ", ".join(known_ttobench()))
     console.print("trains: " + ", ".join(known_trains()))
+    console.print("TTOBench trains (--train ttobench:<ID>): " + ", ".join(known_ttobench_trains()))
+    console.print("TTOBench journeys (ttobench:<ID>): " + ", ".join(known_journeys()))
 
 
 def main() -> None:  # pragma: no cover - console-script entry point

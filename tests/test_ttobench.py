@@ -22,7 +22,7 @@ from rail_ocp.scenario.ttobench import (
     write_ttobench,
 )
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ttobench"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "ttobench-v1.5" / "tracks"
 SHIPPED = scenario_dir() / "ttobench"
 REAL = [
     "CH_StGallen_Wil",
@@ -62,9 +62,9 @@ def tracks_csv() -> dict[str, dict[str, str]]:
 # --------------------------------------------------------------------------- shipped data
 
 
-def test_fifteen_tracks_ship_with_license() -> None:
+def test_sixteen_tracks_ship_with_license() -> None:
     ids = known_ttobench()
-    assert len(ids) == 15
+    assert len(ids) == 16  # TTOBench v1.5: v1.2's fifteen and 00_reference_with_tunnels
     assert set(REAL) <= set(ids)
     for name in ("LICENSE", "README.md", "SOURCE.txt"):
         assert (SHIPPED / name).is_file()

@@ -56,6 +56,7 @@ from typing import Any
 
 from rail_ocp.errors import SettingsError
 from rail_ocp.scenario.loader import parse_train, read_toml, resolve
+from rail_ocp.scenario.ttobench_train import is_ttobench_train, load_ttobench_train
 from rail_ocp.scenario.types import Body, Link, Motor, ScenarioError, Train
 
 __all__ = [
@@ -123,6 +124,10 @@ def load_consist(
         although ``load`` was given.
     """
     _check_fidelity(fidelity)
+    if is_ttobench_train(name_or_path):
+        if wagons is not None or load is not None:
+            raise SettingsError("a TTOBench train is one mass: --wagons and --load do not apply")
+        return reduce_fidelity(load_ttobench_train(name_or_path), fidelity)
     path = resolve(name_or_path, "train")
     data = read_toml(path, "train")
     data = adjust_consist(data, wagons=wagons, load=load, source=path)

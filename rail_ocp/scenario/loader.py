@@ -95,8 +95,13 @@ def load_train(name_or_path: str | Path) -> Train:
     Parameters
     ----------
     name_or_path
-        Name of a shipped train (see :func:`known_trains`) or path to a TOML file.
+        Name of a shipped train (see :func:`known_trains`), ``ttobench:<ID>`` for a
+        shipped TTOBench train, or a path to a TOML (or TTOBench ``.json``) file.
     """
+    from rail_ocp.scenario.ttobench_train import is_ttobench_train, load_ttobench_train
+
+    if is_ttobench_train(name_or_path):
+        return load_ttobench_train(name_or_path)
     path = resolve(name_or_path, "train")
     return parse_train(read_toml(path, "train"), path)
 

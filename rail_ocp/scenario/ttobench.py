@@ -4,8 +4,12 @@ TTOBench (https://github.com/dkouzoup/TTOBench, BSD 2-Clause) is a benchmark lib
 train trajectory optimisation problems. Each track is one JSON file holding ``metadata``,
 an optional start ``altitude``, ``stops``, ``speed limits`` and the optional
 ``gradients`` and ``curvatures``; ``scenarios/ttobench/README.md`` is the library's own
-description of the fields. Fifteen tracks ship with rail_ocp and are named
-``ttobench:<ID>``, e.g. ``ttobench:CH_StGallen_Wil``.
+description of the fields. The sixteen tracks of TTOBench v1.5 ship with rail_ocp and are
+named ``ttobench:<ID>``, e.g. ``ttobench:CH_StGallen_Wil``. The v1.5 additions, ``tunnels``
+(position, length, cross-section) and the track's ``ETCS braking data``, are read into
+``Route.tunnels`` and ``Route.etcs`` (data for later use: the model has no tunnel
+resistance). TTOBench's trains and journeys are read by
+:mod:`rail_ocp.scenario.ttobench_train` and :mod:`rail_ocp.scenario.journey`.
 
 Conversion into a :class:`~rail_ocp.scenario.Route`:
 
@@ -45,9 +49,10 @@ from typing import Any
 
 from rail_ocp.io.files import write_atomic
 from rail_ocp.scenario.names import did_you_mean
-from rail_ocp.scenario.schema import MAX_GRADIENT, MAX_ROUTE_LENGTH_M, TrackFile, validate
+from rail_ocp.scenario.schema import MAX_GRADIENT, MAX_ROUTE_LENGTH_M, validate
 from rail_ocp.scenario.shipped import scenario_dir
-from rail_ocp.scenario.types import Route, ScenarioError
+from rail_ocp.scenario.ttobench_schema import TrackFileV15
+from rail_ocp.scenario.types import EtcsTrackData, Route, ScenarioError, Tunnel
 
 __all__ = [
     "DEFAULT_SMOOTHING_LENGTH_M",
@@ -64,8 +69,9 @@ logger = logging.getLogger(__name__)
 DEFAULT_SMOOTHING_LENGTH_M = 10.0
 """Smoothing length of imported tracks: width of the C2 transition at every breakpoint."""
 
-LIBRARY_VERSION = "TTOBench v1.2"
-"""Format version written by :func:`route_to_ttobench` (the one that added curvatures)."""
+LIBRARY_VERSION = "TTOBench v1.5"
+"""Format version written by :func:`route_to_ttobench`: v1.5, whose tunnels and ETCS data
+it writes where the route has them (a document without them is valid v1.2 as well)."""
 
 PREFIX = "ttobench:"
 
@@ -182,7 +188,7 @@ def parse_ttobench(
         raise ScenarioError(
             source, "smoothing_length_m", f"expected a positive number, got {smoothing_length_m!r}"
         )
-    spec = validate(TrackFile, data, source, "route")
+    spec = validate(TrackFileV15, data, source, "route")
     if spec.metadata.library_version is None:
         logger.warning("%s: metadata has no 'library version'", source)
 
@@ -209,6 +215,10 @@ def parse_ttobench(
         radii = _si_rows(source, "curvatures", spec.curvatures, length_m)
         curvatures = [(pos, _curvature(r0), _curvature(r1)) for pos, r0, r1 in radii]
 
+    tunnels = _tunnels(spec.tunnels, source, length_m)
+    etcs = None
+    if spec.etcs_braking_data is not None:
+        etcs = EtcsTrackData(spec.etcs_braking_data.M_NVAVADH.si(), spec.etcs_braking_data.Kt_int.si())
     sections = tuple((f"stop{i}-stop{i + 1}", a, b) for i, (a, b) in enumerate(itertools.pairwise(stops)))
     route = Route(
         name=spec.metadata.id,
@@ -224,6 +234,8 @@ def parse_ttobench(
         finish_body="front",
         altitude_m=altitude_m,
         source=str(source),
+        tunnels=tunnels,
+        etcs=etcs,
     )
     logger.debug(
         "TTOBench track %s: %.1f m, %d stops, %d speed limits, %d gradients, %d curvatures",
@@ -266,6 +278,30 @@ def _stops(stops: Any, source: str | Path, smoothing_length_m: float) -> list[fl
             f"a track of {out[-1]:.4g} m; at most {MAX_ROUTE_LENGTH_M:g} m",
         )
     return out
+
+
+def _tunnels(table: Any, source: str | Path, length_m: float) -> tuple[Tunnel, ...]:
+    """The tunnels in metres: positions strictly increasing, each ending on the track."""
+    if table is None:
+        return ()
+    units = table.units
+    out: list[Tunnel] = []
+    for i, (pos, length, area) in enumerate(table.values):
+        tunnel = Tunnel(_LENGTH_UNITS[units.position] * pos, _LENGTH_UNITS[units.length] * length, area)
+        if out and not tunnel.position_m > out[-1].position_m:
+            raise ScenarioError(
+                source,
+                f"tunnels.values[{i}]",
+                f"positions must be strictly increasing; {pos!r} follows an equal or later one",
+            )
+        if tunnel.position_m + tunnel.length_m > length_m:
+            raise ScenarioError(
+                source,
+                f"tunnels.values[{i}]",
+                f"the tunnel ends at {tunnel.position_m + tunnel.length_m:.6g} m, past the track's end at {length_m:.6g} m",
+            )
+        out.append(tunnel)
+    return tuple(out)
 
 
 def _si_rows(source: str | Path, key: str, table: Any, length_m: float) -> list[tuple[float, ...]]:
@@ -419,6 +455,16 @@ def route_to_ttobench(route: Route) -> dict[str, Any]:
             "values": _merge_equal([[p, _tidy(g * 1000.0)] for p, g in grads]),
         },
     }
+    if route.tunnels:
+        doc["tunnels"] = {
+            "units": {"position": "m", "length": "m", "cross section": "m^2"},
+            "values": [[t.position_m, t.length_m, t.cross_section_m2] for t in route.tunnels],
+        }
+    if route.etcs is not None:
+        doc["ETCS braking data"] = {
+            "M_NVAVADH": {"unit": "-", "value": route.etcs.brake_delay_national_value},
+            "Kt_int": {"unit": "-", "value": route.etcs.intervention_correction},
+        }
     if any(a != 0.0 or b != 0.0 for _, a, b in curvs):
         doc["curvatures"] = {
             "units": {"position": "m", "radius at start": "m", "radius at end": "m"},

@@ -11,7 +11,21 @@ from pathlib import Path
 
 from rail_ocp.errors import RailOcpError
 
-__all__ = ["Body", "Link", "Motor", "Route", "ScenarioError", "Train", "Vehicle"]
+__all__ = [
+    "Body",
+    "DrivingLimits",
+    "EtcsTrackData",
+    "EtcsTrainData",
+    "Journey",
+    "Link",
+    "Motor",
+    "Route",
+    "ScenarioError",
+    "TimingPoint",
+    "Train",
+    "Tunnel",
+    "Vehicle",
+]
 
 
 # --------------------------------------------------------------------------- errors
@@ -85,6 +99,88 @@ class Vehicle:
 
 
 @dataclass(frozen=True)
+class EtcsTrainData:
+    """Train-side parameters of the simplified ETCS braking curves (TTOBench v1.5).
+
+    Curves are ``(speed_mps, deceleration_mps2)`` rows, speeds strictly increasing,
+    decelerations positive.
+    """
+
+    emergency_brake_mps2: tuple[tuple[float, float], ...]
+    service_brake_mps2: tuple[tuple[float, float], ...]
+    dry_rail_correction: float  # K_dry_rst [-]
+    wet_rail_correction: float  # K_wet_rst [-]
+    traction_cutoff_delay_s: float  # T_traction
+    emergency_brake_build_up_s: float  # T_be
+    service_brake_build_up_s: float  # T_bs
+    speed_uncertainty: float  # v_uncertainty, a fraction of the speed [-]
+
+
+@dataclass(frozen=True)
+class DrivingLimits:
+    """A point-mass train's force, power and comfort limits, as TTOBench defines them.
+
+    The data of the energy-optimal problem (issue #17) that the voltage-driven
+    :class:`~rail_ocp.model.train_model.TrainModel` does not read itself; everything in SI
+    units, forces and powers positive. ``None``: the file does not give the limit.
+
+    Attributes
+    ----------
+    static_mass_kg
+        The train's mass (gravity and adhesion act on it).
+    rotating_mass_factor
+        ``rho``: the inertial mass is ``static_mass_kg * (1 + rho)``.
+    traction_force_max_N, traction_power_max_W
+        Limits of the traction force and of the traction power at the wheel.
+    regen_force_max_N, regen_power_max_W
+        Limits of the regenerative (electric) braking force and power.
+    pneumatic_force_max_N
+        Limit of the friction (pneumatic) brake force; 0 without one.
+    traction_efficiency, regen_efficiency
+        Wheel-to-supply efficiencies in (0, 1] of traction and of regenerative braking.
+    acceleration_max_mps2, deceleration_max_mps2
+        Passenger-comfort limits (deceleration positive).
+    speed_max_mps
+        The train's top speed.
+    davis_N, davis_Ns_per_m, davis_Ns2_per_m2
+        Davis resistance ``r0 + r1 v + r2 v^2`` in N, N/(m/s) and N/(m/s)^2 (open air).
+    tunnel_resistance_Ns2_per_m2
+        ``(cross_section_m2, coefficient_Ns2_per_m2)`` rows: the extra quadratic
+        resistance in a tunnel of that cross-section (used with ``Route.tunnels``).
+    etcs
+        Train-side ETCS braking data.
+    seats, coaches, length_m
+        Descriptive data.
+    """
+
+    static_mass_kg: float
+    rotating_mass_factor: float
+    traction_force_max_N: float
+    traction_power_max_W: float
+    regen_force_max_N: float
+    regen_power_max_W: float
+    pneumatic_force_max_N: float
+    speed_max_mps: float
+    davis_N: float
+    davis_Ns_per_m: float
+    davis_Ns2_per_m2: float
+    traction_efficiency: float | None = None
+    regen_efficiency: float | None = None
+    acceleration_max_mps2: float | None = None
+    deceleration_max_mps2: float | None = None
+    tunnel_resistance_Ns2_per_m2: tuple[tuple[float, float], ...] = ()
+    etcs: EtcsTrainData | None = None
+    seats: int | None = None
+    coaches: int | None = None
+    length_m: float | None = None
+
+    @property
+    def inertial_mass_kg(self) -> float:
+        """Mass including the rotating-mass allowance, ``m (1 + rho)``."""
+        return self.static_mass_kg * (1.0 + self.rotating_mass_factor)
+
+
+@dataclass(frozen=True)
 class Train:
     """A whole consist: bodies front to back, links, motors and vehicle data."""
 
@@ -104,6 +200,7 @@ class Train:
     power_max_W: float | None = None
     brake_max_force_N: float = 0.0
     source: str = ""
+    limits: DrivingLimits | None = None  # a TTOBench train's limits (rail_ocp.scenario.ttobench_train)
 
     @property
     def motor_count(self) -> int:
@@ -151,6 +248,23 @@ class Train:
 
 
 @dataclass(frozen=True)
+class Tunnel:
+    """A tunnel section of a route: from ``position_m`` over ``length_m`` of chainage."""
+
+    position_m: float
+    length_m: float
+    cross_section_m2: float
+
+
+@dataclass(frozen=True)
+class EtcsTrackData:
+    """Infrastructure-side ETCS braking parameters of a TTOBench v1.5 track."""
+
+    brake_delay_national_value: float  # M_NVAVADH [-]
+    intervention_correction: float  # Kt_int [-]
+
+
+@dataclass(frozen=True)
 class Route:
     """A route as profiles over chainage ``s`` (plan-view distance from the start).
 
@@ -172,6 +286,8 @@ class Route:
     finish_body: str = "rear"
     altitude_m: float = 0.0
     source: str = ""
+    tunnels: tuple[Tunnel, ...] = ()
+    etcs: EtcsTrackData | None = None
 
     def speed_limit_at(self, s_m: float) -> float:
         """Speed limit at chainage ``s_m``."""
@@ -185,3 +301,74 @@ class Route:
     def min_speed_limit_mps(self) -> float:
         """The lowest speed limit anywhere on the route."""
         return min(v for _, v in self.speed_limits_mps)
+
+
+# --------------------------------------------------------------------------- timetable
+
+
+@dataclass(frozen=True)
+class TimingPoint:
+    """One timing point of a journey; ``None`` where the file sets no constraint.
+
+    A *stopping point* has both speed bounds 0; an intermediate station is an arrival
+    and a departure stopping point at the same position, the dwell between their times.
+    """
+
+    position_m: float
+    earliest_s: float | None
+    latest_s: float | None
+    speed_min_mps: float | None
+    speed_max_mps: float | None
+
+    @property
+    def is_stop(self) -> bool:
+        """Whether the train stands here (both speed bounds 0)."""
+        return self.speed_min_mps == 0.0 and self.speed_max_mps == 0.0
+
+
+@dataclass(frozen=True)
+class Journey:
+    """A timetabled run over a route: timing points in order, times from the departure.
+
+    Attributes
+    ----------
+    name
+        The journey's ID, e.g. ``CH_StGallen_Wil_Journey_01``.
+    route
+        The track it runs on, resolved.
+    timing_points
+        In order of non-decreasing position; first and last are stops.
+    source
+        The file it came from.
+    """
+
+    name: str
+    route: Route
+    timing_points: tuple[TimingPoint, ...]
+    source: str = ""
+
+    @property
+    def sections(self) -> tuple[tuple[int, int], ...]:
+        """``(departure, arrival)`` indices of each stop-to-stop journey section."""
+        points = self.timing_points
+        departures = [0]
+        arrivals = []
+        for i in range(1, len(points)):
+            if points[i].position_m == points[i - 1].position_m:
+                arrivals.append(i - 1)
+                departures.append(i)
+        arrivals.append(len(points) - 1)
+        return tuple(zip(departures, arrivals, strict=True))
+
+    @property
+    def dwell_times_s(self) -> tuple[tuple[float, float | None, float | None], ...]:
+        """``(position_m, shortest, longest)`` dwell at each intermediate station: the
+        departure's earliest minus the arrival's latest time, and the departure's latest
+        minus the arrival's earliest (``None`` where a time is not set)."""
+        out = []
+        for (_, arr), (dep, _) in zip(self.sections, self.sections[1:], strict=False):
+            a, d = self.timing_points[arr], self.timing_points[dep]
+            shortest = None if d.earliest_s is None or a.latest_s is None else d.earliest_s - a.latest_s
+            longest = None if d.latest_s is None or a.earliest_s is None else d.latest_s - a.earliest_s
+            out.append((a.position_m, shortest, longest))
+        return tuple(out)
