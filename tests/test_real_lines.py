@@ -31,8 +31,8 @@ TRACKS = known_ttobench()
 CURRENT_TOL_A = 1e-6  # rectifier: currents of hundreds of amperes, >= 0 to this
 
 
-def test_fifteen_tracks_are_shipped():
-    assert len(TRACKS) == 15
+def test_sixteen_tracks_are_shipped():
+    assert len(TRACKS) == 16  # TTOBench v1.5: v1.2's fifteen and 00_reference_with_tunnels
     assert "CH_StGallen_Wil" in TRACKS
 
 

@@ -202,12 +202,6 @@ class TrainJsonFile(_Table):
     tunnel_resistance: TunnelResistance | None = Field(None, alias="tunnel resistance")
     etcs_braking_data: EtcsTrain | None = Field(None, alias="ETCS braking data")
 
-    @model_validator(mode="after")
-    def _both_efficiencies(self) -> TrainJsonFile:
-        if (self.efficiency_traction is None) != (self.efficiency_reg_brake is None):
-            raise ValueError("give both 'efficiency traction' and 'efficiency reg brake', or neither")
-        return self
-
 
 # --------------------------------------------------------------------------- tracks (v1.5 additions)
 

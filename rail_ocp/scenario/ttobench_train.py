@@ -18,16 +18,20 @@ the top speed, the scale of the class 232's 700 V) the motor has
   rim force is ``c i`` (Eq. 7) and the back-EMF ``c v`` (Eqs. 4-6): ``E i = F v``, the
   conversion is lossless apart from the resistance;
 * resistance ``R = l c^2 v_c / F_max`` with ``v_c = P_max / F_max`` the speed where the
-  force and power limits meet and ``l`` = :data:`COPPER_LOSS` (0.5 %): the copper loss
-  ``R i^2`` is 0.5 % of the power there and falls as ``(v_c / v)^2`` above it;
-* inductance ``L = R^2 m / (4 c (K + c))`` with ``K`` = :data:`DESIGN_GAIN_V_PER_MPS`
-  (500, the feedback default): the feedback loop of Eq. (17) around the motor and the
-  train's inertia ``m`` is then critically damped, not an oscillator;
+  force and power limits meet and ``l`` = :data:`COPPER_LOSS` (5 %): the copper loss
+  ``R i^2`` is 5 % of the power there and falls as ``(v_c / v)^2`` above it (0.9 % at
+  2.3 v_c). A smaller ``R`` makes the feedback loop of Eq. (17) stiffer in proportion
+  (its gain in newtons per volt is ``c / R``);
+* inductance ``L = R`` x :data:`TIME_CONSTANT_S` (1 s; the class 232's ``L / R`` is
+  0.5 s). With the CLI's feedback defaults (K = 500, profile ``auto``) on the 16 tracks
+  with the 4 trains, CVODES's error test failed on 20 of the 64 pairs at 0.5 % copper
+  loss and L / R = critical damping (a few ms), on 1 at 5 % and 0.5 s, on none at 5 %
+  and 1 s (nor at 10 % and 0.5 s);
 * ``Train.current_max_A = F_max / c`` and ``Train.power_max_W = P_max``: the
   controller's voltage limits (:func:`rail_ocp.simulate.integrate.voltage_limits`) hold
-  the force at ``F_max`` and the electrical power at ``P_max``; the top voltage
-  ``c v_max + R i_max`` does not bind below the top speed; a rectifier
-  (``Train.rectifier``): the motor does not brake;
+  the force at ``F_max`` and the electrical power at ``P_max``; the top voltage is
+  ``c v_max``, so the force falls to 0 at the top speed ``v_max`` (within ``F R / c^2``
+  of it, a few cm/s); a rectifier (``Train.rectifier``): the motor does not brake;
 * the brake (``Train.brake_max_force_N``) is the regenerative and the pneumatic brake
   together, ``F_reg + F_pn``, at most ``max deceleration`` times the inertial mass.
 
@@ -40,8 +44,9 @@ mass; ``Train.limits.static_mass_kg`` is ``m``.
 
 Not represented in the simulation (kept as data in ``Train.limits``): the regenerative
 power limit, the efficiencies, the maximum acceleration (a comfort limit of the driver,
-not of the motor), the train's top speed (the reference follows the route's limits),
-the tunnel resistance and the ETCS braking data.
+not of the motor), the tunnel resistance and the ETCS braking data. The reference the
+feedback follows is built from the route's limits; the train's top speed is held by the
+top voltage.
 """
 
 from __future__ import annotations
@@ -67,7 +72,6 @@ from rail_ocp.scenario.types import (
 
 __all__ = [
     "COPPER_LOSS",
-    "DESIGN_GAIN_V_PER_MPS",
     "GRAVITY_MPS2",
     "is_ttobench_train",
     "known_ttobench_trains",
@@ -83,12 +87,12 @@ PREFIX = "ttobench:"
 GRAVITY_MPS2 = 9.81
 """Gravitational acceleration of a TTOBench train (the value of the library's utils)."""
 
-COPPER_LOSS = 0.005
+COPPER_LOSS = 0.05
 """Copper loss of the equivalent motor, as a fraction of the power, where the force and
 power limits meet (see the module docstring)."""
 
-DESIGN_GAIN_V_PER_MPS = 500.0
-"""Feedback gain for which the equivalent motor's loop is critically damped."""
+TIME_CONSTANT_S = 1.0
+"""Electrical time constant ``L / R`` of the equivalent motor (see the module docstring)."""
 
 BACK_EMF_AT_TOP_SPEED_V = 1000.0
 """Back-EMF of the equivalent motor at the train's top speed."""
@@ -204,6 +208,9 @@ def parse_ttobench_train(data: Any, source: str | Path = "<ttobench train>") -> 
     """
     spec = validate(TrainJsonFile, data, source, "train")
     check_id(source, spec.metadata.id, "train")
+    if (spec.efficiency_traction is None) != (spec.efficiency_reg_brake is None):
+        missing = "efficiency traction" if spec.efficiency_traction is None else "efficiency reg brake"
+        raise ScenarioError(source, missing, "missing; give both efficiencies or neither")
     limits = _limits(spec)
     mass = limits.inertial_mass_kg
     force_max = limits.traction_force_max_N
@@ -212,7 +219,7 @@ def parse_ttobench_train(data: Any, source: str | Path = "<ttobench train>") -> 
     per_amp = BACK_EMF_AT_TOP_SPEED_V / v_max  # c [N/A] = [V s/m]
     corner_mps = power_max / force_max
     resistance = COPPER_LOSS * per_amp**2 * corner_mps / force_max
-    inductance = resistance**2 * mass / (4.0 * per_amp * (DESIGN_GAIN_V_PER_MPS + per_amp))
+    inductance = resistance * TIME_CONSTANT_S
     current_max = force_max / per_amp
     brake = limits.regen_force_max_N + limits.pneumatic_force_max_N
     if limits.deceleration_max_mps2 is not None:
@@ -256,7 +263,7 @@ def parse_ttobench_train(data: Any, source: str | Path = "<ttobench train>") -> 
         vehicles=(vehicle,),
         reference_body=POINT_BODY,
         voltage_min_V=0.0,
-        voltage_max_V=per_amp * v_max + resistance * current_max,
+        voltage_max_V=per_amp * v_max,
         gravity_mps2=GRAVITY_MPS2 / (1.0 + limits.rotating_mass_factor),
         sign_speed_mps=SIGN_SPEED_MPS,
         curving_coefficient_m=0.0,
