@@ -182,7 +182,12 @@ class DrivingLimits:
 
 @dataclass(frozen=True)
 class Train:
-    """A whole consist: bodies front to back, links, motors and vehicle data."""
+    """A whole consist: bodies front to back, links, motors and vehicle data.
+
+    A TTOBench train (``limits`` set, :mod:`rail_ocp.scenario.ttobench_train`) is one body
+    whose mass is the inertial mass ``m (1 + rho)``, with ``gravity_mps2 = 9.81 / (1 + rho)``
+    so that ``mass_kg * gravity_mps2`` is its weight; ``limits.static_mass_kg`` is ``m``.
+    """
 
     name: str
     bodies: tuple[Body, ...]
