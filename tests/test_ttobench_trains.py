@@ -453,3 +453,46 @@ def test_steady_speed_just_below_the_top_speed() -> None:
     sol = simulate_feedback(model, FeedbackSettings(reference=ReferenceSettings(desired_speed_mps=35.0)))
     i = int(np.searchsorted(sol.position_m, 8000.0))  # before the braking for the stop at 8.5 km
     assert sol.speed_mps[i] == pytest.approx(v_steady, rel=1e-6)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def test_cli_lists_and_runs_ttobench_trains(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from rail_ocp.cli import app
+
+    runner = CliRunner()
+    listing = runner.invoke(app, ["list"])
+    assert listing.exit_code == 0
+    text = " ".join(listing.output.split())
+    assert "TTOBench trains (--train ttobench:<ID>): " + ", ".join(TRAINS) in text
+    assert JOURNEY in text
+    wrong = runner.invoke(
+        app,
+        [
+            "feedback",
+            "--route",
+            "ttobench:00_reference",
+            "--train",
+            "ttobench:NL_Intercity_VIRM",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert wrong.exit_code == 1
+    assert "did you mean 'NL_Intercity_VIRM6'?" in " ".join(wrong.output.split())
+    wagons = runner.invoke(
+        app,
+        [
+            "feedback",
+            "--route",
+            "ttobench:00_reference",
+            "--train",
+            "ttobench:NL_Intercity_VIRM6",
+            "--wagons",
+            "3",
+        ],
+    )
+    assert wagons.exit_code == 1 and "--wagons and --load do not apply" in wagons.output
