@@ -81,7 +81,7 @@ def cli_feedback(tmp_path_factory):
 
 @pytest.mark.parametrize("track", TRACKS)
 def test_feedback_cli_runs_on_every_ttobench_track(track, cli_feedback):
-    # All fifteen take about 6 s together, so none is marked slow.
+    # All sixteen take about 6 s together, so none is marked slow.
     result, frame = cli_feedback(track)
     assert result.exit_code == 0, result.output
     assert frame is not None, "feedback.csv not written"
