@@ -99,7 +99,14 @@ RouteOpt = Annotated[
         help=_h("Route name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file."),
     ),
 ]
-TrainOpt = Annotated[str, typer.Option("--train", "-t", help=_h("Train name or path to a TOML file."))]
+TrainOpt = Annotated[
+    str,
+    typer.Option(
+        "--train",
+        "-t",
+        help=_h("Train name (see 'railocp list'), ttobench:<ID>, or a path to a .toml/.json file."),
+    ),
+]
 OutOpt = Annotated[
     Path,
     typer.Option(
@@ -827,13 +834,15 @@ def sweep_command(
         typer.Option("--workers", "-n", min=1, help="Local worker processes (default: one per core)."),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Results directory (default: results/sweeps/<name>).")
+        Path | None,
+        typer.Option("--out", "-o", help="Results directory (default: out/sweeps/<name>, git-ignored)."),
     ] = None,
     plot: PlotOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Run a study of many scenarios on Dask; rerun to resume (finished runs are kept)."""
     try:
+        from rail_ocp.io.results import check_out
         from rail_ocp.sweep import load_spec, run
         from rail_ocp.sweep.plot import plot_results
     except ModuleNotFoundError as exc:
@@ -841,8 +850,8 @@ def sweep_command(
 
     _setup_logging(quiet)
     study = load_spec(spec)
-    out = out if out is not None else Path("results") / "sweeps" / study.name
-    _check_out(out)
+    out = out if out is not None else RUN_OUT / "sweeps" / study.name
+    check_out(out)
     try:
         frame = run(study, out=out, scheduler=scheduler, workers=workers, progress=not quiet)
     except KeyboardInterrupt:
@@ -943,11 +952,15 @@ def route_command(
 def list_scenarios() -> None:
     """List the shipped routes and trains."""
     from rail_ocp.scenario import known_routes, known_trains
+    from rail_ocp.scenario.journey import known_journeys
     from rail_ocp.scenario.ttobench import known_ttobench
+    from rail_ocp.scenario.ttobench_train import known_ttobench_trains
 
     console.print("routes: " + ", ".join(known_routes()))
     console.print("TTOBench tracks (--route ttobench:<ID>): " + ", ".join(known_ttobench()))
     console.print("trains: " + ", ".join(known_trains()))
+    console.print("TTOBench trains (--train ttobench:<ID>): " + ", ".join(known_ttobench_trains()))
+    console.print("TTOBench journeys (ttobench:<ID>): " + ", ".join(known_journeys()))
 
 
 def main() -> None:  # pragma: no cover - console-script entry point

@@ -31,8 +31,8 @@ TRACKS = known_ttobench()
 CURRENT_TOL_A = 1e-6  # rectifier: currents of hundreds of amperes, >= 0 to this
 
 
-def test_fifteen_tracks_are_shipped():
-    assert len(TRACKS) == 15
+def test_sixteen_tracks_are_shipped():
+    assert len(TRACKS) == 16  # TTOBench v1.5: v1.2's fifteen and 00_reference_with_tunnels
     assert "CH_StGallen_Wil" in TRACKS
 
 
@@ -81,7 +81,7 @@ def cli_feedback(tmp_path_factory):
 
 @pytest.mark.parametrize("track", TRACKS)
 def test_feedback_cli_runs_on_every_ttobench_track(track, cli_feedback):
-    # All fifteen take about 6 s together, so none is marked slow.
+    # All sixteen take about 6 s together, so none is marked slow.
     result, frame = cli_feedback(track)
     assert result.exit_code == 0, result.output
     assert frame is not None, "feedback.csv not written"

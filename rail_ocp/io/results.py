@@ -47,7 +47,7 @@ from typing import Any
 from rail_ocp.errors import SettingsError
 from rail_ocp.io.files import clean_json, write_json
 
-__all__ = ["ResultSet", "clean_stale", "digest", "verify_set"]
+__all__ = ["ResultSet", "check_out", "clean_stale", "digest", "verify_set"]
 
 _RUN_PREFIX = ".run-"
 _STALE = re.compile(r"^\.run-(\d+)-|^\..+\.(\d+)\.[^.]+\.tmp$")
@@ -142,8 +142,7 @@ class ResultSet:
 
     def __enter__(self) -> ResultSet:
         out = self.out
-        if out.exists() and not out.is_dir():
-            raise SettingsError(f"--out {out} exists and is not a directory")
+        _refuse_file(out)
         try:
             self._made_out = not out.exists()
             out.mkdir(parents=True, exist_ok=True)
@@ -203,6 +202,22 @@ class ResultSet:
         finally:
             os.close(fd)  # releases the lock
         self.written = [self.out / name for name in names] + [self.out / self.summary_name]
+
+
+def _refuse_file(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise SettingsError(f"--out {out} exists and is not a directory")
+
+
+def check_out(out: Path) -> None:
+    """Refuse an output folder that is a file or cannot be written, before any computing
+    (for commands that write their files one by one, such as a resumable sweep)."""
+    _refuse_file(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=out).close()
+    except OSError as exc:
+        raise SettingsError(f"--out {out} is not a writable directory: {exc.strerror or exc}") from None
 
 
 def _listed(summary: Path) -> set[str]:
