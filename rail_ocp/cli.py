@@ -66,7 +66,8 @@ TrackingOpt = Annotated[
 
 
 def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn the errors a user can cause into one line on stderr and exit code 1."""
+    """Turn the errors a user can cause into one line on stderr and exit code 1, and
+    Ctrl-C into "interrupted" and exit code 130 (commands write last: nothing is written)."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -75,6 +76,9 @@ def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
         except (RailOcpError, OSError) as exc:
             err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
             raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted", highlight=False)
+            raise typer.Exit(130) from None
 
     return wrapper
 
@@ -239,7 +243,13 @@ def feedback(
     model = _model(route, train, wagons, load, fidelity)
     sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
     extra = _loop_checks(model, sol, gain)
-    _write(sol, out, "feedback", plot, quiet, extra)
+    _print_reach(_write(sol, out, "feedback", plot, quiet, extra), quiet)
+
+
+def _print_reach(summ: dict[str, Any], quiet: bool, key: str = "reach") -> None:
+    """The command's last line: where the reference was out of the train's reach."""
+    if not quiet and summ.get(key) is not None:
+        console.print(escape(summ[key]["line"]), highlight=False)
 
 
 def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
@@ -264,11 +274,13 @@ def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
         "limit_cycle": cycle.detected,
         "voltage_saturated_fraction": cycle.saturated_fraction,
         "voltage_limit_switches": cycle.limit_switches,
+        "voltage_swings": cycle.swings,
     }
     if cycle.detected:
         log.warning(
-            "warning: saturated limit cycle: the voltage switches %d times between its limits; "
-            "no steady values are reported", cycle.limit_switches,
+            "warning: limit cycle: the voltage switches %d times between its limits and swings %d times "
+            "about its mean, at a limit %.0f %% of the time; no steady values are reported",
+            cycle.limit_switches, cycle.swings, 100 * cycle.saturated_fraction,
         )  # fmt: skip
     return extra
 
@@ -376,7 +388,12 @@ def inverse(
         ipopt,
         output=IntegratorSettings(dt_s=dt, compile=compile),
     )
-    _write(result.roundtrip, out, "inverse", plot, quiet)
+    from rail_ocp.simulate.reach import reach
+
+    nlp_reach = reach(result.nlp)
+    summ = _write(
+        result.roundtrip, out, "inverse", plot, quiet, {"reach_nlp": nlp_reach and nlp_reach.as_dict()}
+    )
     if not quiet:
         s = result.stats
         console.print(
@@ -385,6 +402,7 @@ def inverse(
             f"{s['tracking_max_after_1s_mps']:.2e} m/s (NLP), {s['roundtrip_tracking_max_after_1s_mps']:.2e} m/s "
             f"(round trip); NLP vs round trip {s['roundtrip_speed_difference_max_mps']:.2e} m/s"
         )
+    _print_reach(summ, quiet, "reach_nlp" if summ.get("reach_nlp") else "reach")
 
 
 @app.command()

@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.interrupt import interruptible
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -794,9 +795,10 @@ def solve_inverse(
                 )
             lbw[:nx] = ubw[:nx] = x_start / scale
             w0 = np.clip(np.concatenate([guess_z.ravel(order="F"), guess_v, guess_b, [tf0, tf1]]), lbw, ubw)
-            sol = solver(
-                x0=w0, p=np.concatenate([p, [t0, goal, goal_keep]]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg
-            )
+            with interruptible():  # Ctrl-C in Ipopt is a KeyboardInterrupt, not a failed solve
+                sol = solver(
+                    x0=w0, p=np.concatenate([p, [t0, goal, goal_keep]]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg
+                )
             st = solver.stats()
             n_win = i + 1 if by_position else len(starts)
             if not st["success"]:

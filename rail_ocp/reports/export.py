@@ -14,6 +14,7 @@ import pandas as pd
 
 from rail_ocp.io.files import clean_json
 from rail_ocp.model.solution import Solution
+from rail_ocp.simulate.reach import reach
 
 __all__ = ["column_name", "solution_frame", "summary"]
 
@@ -70,7 +71,8 @@ def solution_frame(sol: Solution) -> pd.DataFrame:
 
 
 def summary(sol: Solution) -> dict[str, Any]:
-    """Journey time, energy, steady values per section and the curve's speed dip."""
+    """Journey time, energy, steady values per section, the curve's speed dip, and where the
+    reference was out of the train's reach (:func:`~rail_ocp.simulate.reach.reach`)."""
     model = sol.model
     route = model.route
     sections = []
@@ -109,6 +111,9 @@ def summary(sol: Solution) -> dict[str, Any]:
         "max_coupler_force_N": _max_coupler_force(sol),
         "sections": sections,
     }
+    reached = reach(sol)
+    if reached is not None:
+        out["reach"] = reached.as_dict()
     out |= {k: v for k, v in sol.info.items() if not isinstance(v, np.ndarray)}
     return clean_json(out)
 

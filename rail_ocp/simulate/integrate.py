@@ -18,11 +18,13 @@ import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.interrupt import interruptible
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
 
 __all__ = [
+    "DivergedError",
     "FeedbackSettings",
     "IntegratorSettings",
     "SimulationError",
@@ -36,6 +38,17 @@ log = logging.getLogger(__name__)
 
 class SimulationError(RailOcpError, RuntimeError):
     """The integrator failed, or the train never reached the finish."""
+
+
+class DivergedError(SimulationError):
+    """The run left physics (a speed, voltage or current no train reaches, or a non-finite
+    state): it was stopped there and has no result."""
+
+
+# A state beyond these multiples of the model's own limits is divergence, not a journey.
+_DIVERGED_SPEED_FACTOR = 3.0  # of the route's highest speed limit, forwards
+_DIVERGED_BACKWARD_FACTOR = 1.0  # of it, backwards
+_DIVERGED_ELECTRIC_FACTOR = 10.0  # of the voltage limits, and of the current limit
 
 
 @dataclass(frozen=True)
@@ -211,8 +224,7 @@ def _run(
     as a parameter ``t0`` and one integrator serves every chunk.
     """
     body, finish = finish_point(model)
-    n_chunk = max(1, round(settings.chunk_s / settings.dt_s))
-    grid = settings.dt_s * np.arange(1, n_chunk + 1)
+    n_full = max(1, round(settings.chunk_s / settings.dt_s))
     t0 = ca.SX.sym("t0")
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
@@ -223,13 +235,20 @@ def _run(
     volt_s, brake_s = control(x_s, t_s, p_s)
     dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])}
     opts = _cvodes_options(model, settings)
-    integ = ca.integrator("train", "cvodes", dae, 0.0, grid, opts)
+    integrators: dict[int, ca.Function] = {}
     finish_pos = ca.Function("finish_pos", [model.x], [model.body_positions_expr(model.x)[body]])
 
     x = model.initial_state()
     xs, ts = [x.reshape(-1, 1)], [np.array([0.0])]
     t_start = 0.0
+    # The chunks grow from a 32nd of the full length, doubling: a run that diverges from
+    # the start (a loop past its critical gain, unclipped) is stopped after a short chunk.
+    n_chunk = max(1, -(-n_full // 32))
     while True:
+        grid = settings.dt_s * np.arange(1, n_chunk + 1)
+        if n_chunk not in integrators:
+            integrators[n_chunk] = ca.integrator("train", "cvodes", dae, 0.0, grid, opts)
+        integ = integrators[n_chunk]
         if t_start >= settings.t_max_s:
             v_now = x[model.slices()["v"]][model.ref]
             raise SimulationError(
@@ -239,11 +258,13 @@ def _run(
                 + (" (it stalled: the traction cannot hold it there)" if abs(v_now) <= 0.01 else "")
             )
         try:
-            xf = np.array(integ(x0=x, p=np.concatenate([p, extra_values, [t_start]]))["xf"])
+            with interruptible():
+                xf = np.array(integ(x0=x, p=np.concatenate([p, extra_values, [t_start]]))["xf"])
         except RuntimeError:
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
+        _check_physical(model, xf, control, np.concatenate([p, extra_values, [t_start]]), t_start + grid)
         pos = np.array(finish_pos(xf)).ravel()
         crossed = _crossing(
             np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
@@ -259,11 +280,67 @@ def _run(
             raise SimulationError(f"the train stalled at t = {t_start + grid[-1]:.1f} s, before the finish")
         x = xf[:, -1]
         t_start += grid[-1]
+        n_chunk = min(2 * n_chunk, n_full)
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
     u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
     u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
     return t_all, x_all, u_all, b_all, float(finish_time)
+
+
+def physical_bounds(model: TrainModel) -> dict[str, float]:
+    """Bounds no run of this model crosses unless it diverged: the fastest forward and
+    backward speed, the largest voltage and motor current (in absolute value)."""
+    train = model.train
+    v_top = max(v for _, v in model.route.speed_limits_mps)
+    volt = _DIVERGED_ELECTRIC_FACTOR * max(abs(train.voltage_min_V), abs(train.voltage_max_V))
+    if train.current_max_A is not None:
+        current = _DIVERGED_ELECTRIC_FACTOR * train.current_max_A
+    elif train.motors:  # the stall current at the top voltage
+        current = (
+            _DIVERGED_ELECTRIC_FACTOR * abs(train.voltage_max_V) / min(m.resistance_ohm for m in train.motors)
+        )
+    else:
+        current = math.inf
+    return {
+        "speed_max_mps": _DIVERGED_SPEED_FACTOR * v_top,
+        "speed_min_mps": -_DIVERGED_BACKWARD_FACTOR * v_top,
+        "voltage_abs_max_V": volt,
+        "current_abs_max_A": current,
+    }
+
+
+def _check_physical(
+    model: TrainModel, xf: np.ndarray, control: ca.Function, pall: np.ndarray, t_s: np.ndarray
+) -> None:
+    """Raise :class:`DivergedError` at the first output sample of a chunk that leaves
+    :func:`physical_bounds`."""
+    bounds = physical_bounds(model)
+    sl = model.slices()
+    volt = np.array(control.map(xf.shape[1])(xf, t_s.reshape(1, -1) - pall[-1], pall)[0]).ravel()
+    speeds, currents = xf[sl["v"]], xf[sl["i"]]
+    checks = [
+        (~np.all(np.isfinite(xf), axis=0), "a state is not a finite number"),
+        (speeds.max(axis=0, initial=-np.inf) > bounds["speed_max_mps"], "a speed of {v:.4g} m/s"),
+        (speeds.min(axis=0, initial=np.inf) < bounds["speed_min_mps"], "a speed of {v:.4g} m/s"),
+        (~(np.abs(volt) <= bounds["voltage_abs_max_V"]), "a voltage of {u:.4g} V"),
+        (
+            np.abs(currents).max(axis=0, initial=0.0) > bounds["current_abs_max_A"],
+            "a motor current of {i:.4g} A",
+        ),
+    ]
+    found = [(int(np.argmax(bad)), what) for bad, what in checks if bad.any()]
+    if not found:
+        return
+    k, what = min(found)
+    v = speeds[:, k][np.argmax(np.abs(speeds[:, k]))] if speeds.size else math.nan
+    i = currents[:, k][np.argmax(np.abs(currents[:, k]))] if currents.size else math.nan
+    raise DivergedError(
+        f"the run diverged at t = {t_s[k]:.2f} s, at {xf[0, k]:.4g} m: "
+        + what.format(v=v, u=volt[k], i=i)
+        + f" (bounds: speed {bounds['speed_min_mps']:.3g} to {bounds['speed_max_mps']:.3g} m/s, "
+        f"|voltage| {bounds['voltage_abs_max_V']:.3g} V, |current| {bounds['current_abs_max_A']:.3g} A)"
+    )
 
 
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
@@ -305,7 +382,8 @@ def _in_pieces(
     blocks, xk, t_k = [], x, t_start
     for _ in range(int(np.ceil(n_chunk / n_sub))):
         try:
-            xb = np.array(sub(x0=xk, p=np.concatenate([p, extra_values, [t_k]]))["xf"])
+            with interruptible():
+                xb = np.array(sub(x0=xk, p=np.concatenate([p, extra_values, [t_k]]))["xf"])
         except RuntimeError as exc:
             lines = str(exc).splitlines()
             detail = next((ln for ln in lines if "CV_" in ln or "At t" in ln), lines[-1])
@@ -411,9 +489,12 @@ def simulate_feedback(
     t = ca.SX.sym("t")
     gain = ca.SX.sym("K")
     voltage, brake = feedback_control(model, reference, feedback, t, gain)
-    t_all, x_all, u_all, b_all, t_fin = _run(
-        model, voltage, brake, gain, np.array([feedback.gain_V_per_mps]), t, p, settings
-    )
+    try:
+        t_all, x_all, u_all, b_all, t_fin = _run(
+            model, voltage, brake, gain, np.array([feedback.gain_V_per_mps]), t, p, settings
+        )
+    except DivergedError as exc:
+        raise DivergedError(f"{exc}; {_loop_verdict(model, feedback, reference, p)}") from None
     log.info("feedback IS with K = %g reached the finish at t = %.2f s", feedback.gain_V_per_mps, t_fin)
     return Solution(
         model,
@@ -427,6 +508,27 @@ def simulate_feedback(
         {"gain_V_per_mps": feedback.gain_V_per_mps, "desired_speed_mps": reference.desired_speed_mps},
         brake_N=b_all if brake is not None else None,
     )
+
+
+def _loop_verdict(model: TrainModel, feedback: FeedbackSettings, reference: Reference, p: np.ndarray) -> str:
+    """Why a feedback run diverged, as far as the linearised loop on the first section tells."""
+    from rail_ocp.simulate.stability import critical_gain
+
+    section = model.route.sections[0][0]
+    gain = feedback.gain_V_per_mps
+    try:
+        k_crit = critical_gain(model, reference.desired_speed_mps, section, p=p)
+    except RuntimeError as exc:  # no steady state to linearise about
+        return f"K = {gain:g} V/(m/s); no critical gain on {section} ({str(exc).splitlines()[-1]})"
+    clip = "" if feedback.clip else ", and the voltage is not clipped (--no-clip)"
+    if k_crit is None:
+        return f"the linearised loop on {section} is stable at every gain: K = {gain:g} V/(m/s){clip}"
+    if gain >= k_crit:
+        return (
+            f"the loop is past its critical gain: K = {gain:g} V/(m/s) >= {k_crit:.0f} V/(m/s), "
+            f"the linearised loop on {section} is unstable{clip}"
+        )
+    return f"K = {gain:g} V/(m/s) is below the critical gain {k_crit:.0f} V/(m/s) on {section}{clip}"
 
 
 def _positions(model: TrainModel, x_all: np.ndarray, body: int) -> np.ndarray:
@@ -503,7 +605,8 @@ def simulate_voltage_history(
                 grid = (h / n_sub) * np.arange(1, n_sub + 1)
                 integrators[h] = (ca.integrator("history", "cvodes", dae, 0.0, grid, opts), grid)
             integ, grid = integrators[h]
-            xf = np.array(integ(x0=xk, p=np.concatenate([p, [u_int[k], b_int[k]]]))["xf"])
+            with interruptible():
+                xf = np.array(integ(x0=xk, p=np.concatenate([p, [u_int[k], b_int[k]]]))["xf"])
             blocks.append(xf)
             times.append(time_s[k] + grid)
             subs.append(len(grid))

@@ -7,8 +7,8 @@ are computed, with and without the motor-current dynamics (Eq. 6). Without them 
 current is taken as quasi-steady, ``L -> 0``: the Schur complement of the current block.
 
 In simulation, a loop past its critical gain with the controller's limits applied ends in
-a saturated limit cycle: the voltage chatters between its limits. :func:`detect_limit_cycle`
-reports that instead of a mean.
+a limit cycle: the voltage chatters between its limits, or between one limit and a level
+inside them. :func:`detect_limit_cycle` reports that instead of a mean.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from rail_ocp.interrupt import interruptible
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.steady import feedback_steady
 from rail_ocp.model.train_model import TrainModel
@@ -88,7 +89,8 @@ class _Linearisation:
         y0[sl["v"].start - 1 : sl["v"].stop - 1] = guess_v
         y0[sl["i"].start - 1 : sl["i"].stop - 1] = feedback_steady(m.train, gain, v_ref, gradient).current_A
         par = np.concatenate([[s_m], self.p, [gain, v_ref]])
-        y = np.array(self.solve(y0, par)).ravel()
+        with interruptible():
+            y = np.array(self.solve(y0, par)).ravel()
         r, jac = (np.array(a) for a in self.residual(y, par))
         with np.errstate(all="ignore"):
             step = np.linalg.lstsq(jac, r.ravel(), rcond=None)[0]
@@ -187,23 +189,70 @@ def critical_gain(
 
 @dataclass(frozen=True)
 class LimitCycle:
-    """What the voltage did after the start transient."""
+    """What the voltage did after the start transient.
+
+    Attributes
+    ----------
+    detected
+        The voltage oscillates for good: it switches between its limits, or swings about
+        its local mean, at least the detector's number of times.
+    saturated_fraction
+        Share of the samples at a limit (at it, not beyond it: an unclipped voltage
+        beyond a limit is not saturated).
+    limit_switches
+        Changes from one limit to the other.
+    swings
+        Crossings of the voltage's local mean by more than the amplitude threshold, with
+        hysteresis: a one-sided chatter (between a limit and a level inside) counts here.
+    """
 
     detected: bool
-    saturated_fraction: float  # share of samples at a limit
-    limit_switches: int  # changes from one limit to the other
+    saturated_fraction: float
+    limit_switches: int
+    swings: int = 0
 
 
-def detect_limit_cycle(sol: Solution, after_s: float = 2.0, min_switches: int = 10) -> LimitCycle:
-    """Detect a saturated limit cycle: the voltage chattering between its limits."""
+def _sign_changes(state: np.ndarray) -> int:
+    """Changes of sign of a sequence of -1, 0, +1, the zeros skipped (hysteresis)."""
+    held = state[state != 0]
+    return int(np.count_nonzero(np.diff(held))) if held.size else 0
+
+
+def detect_limit_cycle(
+    sol: Solution,
+    after_s: float = 2.0,
+    min_switches: int = 10,
+    window_s: float = 2.0,
+    amplitude_fraction: float = 0.05,
+) -> LimitCycle:
+    """Detect a limit cycle of the feedback loop in the voltage.
+
+    Two signs, either one enough: the voltage switches between its two limits at least
+    ``min_switches`` times (the saturated cycle of a loop past its critical gain), or it
+    swings about its local mean (a moving average over ``window_s``, at least 11 samples)
+    by more than ``amplitude_fraction`` of the controller's voltage range, from below to
+    above and back, at least ``2 * min_switches`` times. The second catches a cycle that
+    reaches one limit only (on the test route at K = 2500 the voltage chatters between 0 V
+    and about 13 V) and one that reaches none. A stable loop's transients at a section
+    change, or a journey's long stays at a limit, swing a few times at most (test route,
+    K = 500: none; CH_StGallen_Wil with 40 wagons, K = 500: none above 5 %).
+    """
+    from scipy.ndimage import uniform_filter1d
+
     train = sol.model.train
     keep = sol.time_s > after_s
     v = sol.voltage_V[keep]
     span = train.voltage_max_V - train.voltage_min_V
-    at_lo = v <= train.voltage_min_V + 1e-6 * span
-    at_hi = v >= train.voltage_max_V - 1e-6 * span
-    state = np.where(at_hi, 1, np.where(at_lo, -1, 0))
-    limits = state[state != 0]
-    switches = int(np.count_nonzero(np.diff(limits))) if limits.size else 0
+    at_lo = np.abs(v - train.voltage_min_V) <= 1e-6 * span
+    at_hi = np.abs(v - train.voltage_max_V) <= 1e-6 * span
+    switches = _sign_changes(np.where(at_hi, 1, np.where(at_lo, -1, 0)))
     frac = float(np.mean(at_lo | at_hi)) if v.size else 0.0
-    return LimitCycle(switches >= min_switches, frac, switches)
+    swings = 0
+    if v.size > 1:
+        dt = float(np.median(np.diff(sol.time_s[keep])))
+        width = max(round(window_s / dt), 11) if dt > 0 else 11
+        deviation = v - uniform_filter1d(v, size=width, mode="nearest")
+        threshold = amplitude_fraction * span
+        swings = _sign_changes(np.where(deviation > threshold, 1, np.where(deviation < -threshold, -1, 0)))
+    detected = switches >= min_switches or swings >= 2 * min_switches
+    return LimitCycle(detected, frac, switches, swings)
