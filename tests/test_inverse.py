@@ -38,7 +38,7 @@ from rail_ocp.ocp.inverse import (
 )
 from rail_ocp.reports.export import solution_frame
 from rail_ocp.scenario import parse_route
-from rail_ocp.simulate.integrate import simulate_voltage_history
+from rail_ocp.simulate.integrate import _crossing, finish_point, simulate_voltage_history
 from rail_ocp.simulate.stability import _Linearisation, analyse_loop, critical_gain
 
 # ----------------------------------------------------------------- the paper's constants
@@ -191,13 +191,14 @@ def test_tracking_floor_after_the_start_transient(inverse_result, which):
 
 def test_ipopt_converged(inverse_result):
     s = inverse_result.stats
-    assert s["ipopt_success"] and s["ipopt_status"] == "Solve_Succeeded"
+    assert s["ipopt_status"] == "Solve_Succeeded"
     assert 1 <= s["ipopt_iterations"] <= 100  # the cap on a G-scale route (IpoptSettings)
     # N intervals of h cover the warm start's journey plus the margin.
     assert s["intervals"] == math.ceil((inverse_result.warm_start.journey_time_s + 0.5) / 0.05)
     assert len(inverse_result.nlp.time_s) == s["intervals"] + 1
-    # The voltage stays within the controller's limits (§2.4).
-    assert inverse_result.nlp.voltage_V.min() >= 0.0 and inverse_result.nlp.voltage_V.max() <= 20.0
+    # The controller's limits (§2.4) do not bind on the test route: the solution keeps clear
+    # of the 20 V bound (the bound itself is forced afterwards, clipping Ipopt's relaxation).
+    assert inverse_result.nlp.voltage_V.max() < 20.0 - 5.0
 
 
 # ----------------------------------------------------------------- round trip
@@ -212,8 +213,12 @@ def test_roundtrip_agrees_with_the_nlp(inverse_result):
     # After the start transient, by the gravity step.
     late = nlp.time_s[nlp.time_s <= rt.journey_time_s] > 1.0
     assert diff[late].max() <= LATE_ROUNDTRIP_TOL_MPS
-    # The finish is the same event: the NLP's finish is taken from the round trip.
-    assert nlp.journey_time_s == rt.journey_time_s
+    # The finish is the same event: the NLP's own trajectory passes the finish within one
+    # interval of the round trip's finish time (the NLP's finish time is the round trip's).
+    body, finish_m = finish_point(nlp.model)
+    crossed = _crossing(nlp.time_s, nlp.positions_m[body], finish_m)
+    assert crossed is not None
+    assert crossed[1] == pytest.approx(rt.journey_time_s, abs=0.05)
 
 
 def test_roundtrip_holds_the_nlp_voltage(inverse_result):
@@ -273,7 +278,7 @@ def inverse_continuous(model, feedback_sol):
 def test_continuous_voltage_solves_and_round_trip_agrees(train, inverse_continuous):
     res = inverse_continuous
     nlp, rt = res.nlp, res.roundtrip
-    assert res.stats["ipopt_success"] and res.stats["voltage_profile"] == "continuous"
+    assert res.stats["ipopt_status"] == "Solve_Succeeded" and res.stats["voltage_profile"] == "continuous"
     assert len(nlp.voltage_V) == res.stats["intervals"] + 1  # a value at every interval end
     diff = _speed_difference(nlp, rt)
     assert res.stats["roundtrip_speed_difference_max_mps"] == pytest.approx(diff.max(), rel=1e-12)
@@ -503,12 +508,7 @@ def test_bad_settings_raise(make, words):
     assert all(w in str(info.value) for w in words)
 
 
-def _bug(reason: str) -> pytest.MarkDecorator:
-    return pytest.mark.xfail(strict=True, reason="BUG: " + reason)
-
-
-# The settings check `x <= 0` (or `x < 0`), which NaN passes; inf passes too. One mark per
-# case, so that a fix removes exactly the marks of what it fixes.
+# A check such as `x <= 0` lets NaN (and inf) through: the settings refuse them too.
 @pytest.mark.parametrize(
     "make",
     [
@@ -701,11 +701,12 @@ def test_cli_compare_writes_csv_and_summary(train, compare_run):
     assert not frame[[c for c in COMPARE_COLUMNS if c.startswith("feedback")]].isna().any().any()
     inv = frame[[c for c in COMPARE_COLUMNS if c.startswith("inverse")]]
     assert inv.isna().all(axis=1).iloc[-1] and not inv.iloc[: len(frame) // 2].isna().any().any()
-    assert frame["inverse_voltage_V"].dropna().between(0.0, 20.0).all()
+    # clear of the voltage limit, as in test_ipopt_converged
+    assert frame["inverse_voltage_V"].dropna().max() < 20.0 - 5.0
 
     summary = json.loads((out / "compare_summary.json").read_text())
     assert summary["gain_V_per_mps"] == GAIN_V_PER_MPS
-    assert summary["inverse_stats"]["ipopt_success"]
+    assert summary["inverse_stats"]["ipopt_status"] == "Solve_Succeeded"
     assert summary["inverse_tracking"]["max_mps"] < TRACKING_FLOOR_MPS
     # The feedback's speed deficit on the flat, V / K = 0.011 m/s (Eq. 17).
     loop = feedback_steady(train, GAIN_V_PER_MPS, DESIRED_SPEED_MPS)

@@ -22,7 +22,7 @@ from rail_ocp.cli import app
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
-from rail_ocp.scenario import Route, load_route
+from rail_ocp.scenario import Route, load_route, load_train
 from rail_ocp.scenario.consist import load_consist
 from rail_ocp.scenario.ttobench import known_ttobench
 from rail_ocp.simulate.integrate import FeedbackSettings, simulate_feedback
@@ -98,19 +98,6 @@ def test_feedback_cli_runs_on_every_ttobench_track(track, cli_feedback):
     assert (frame["speed_mps"].iloc[1:] > -0.05).all(), "the train rolled back"
     # Never above the speed limit at the front's chainage (a 0.05 m/s tolerance).
     assert (frame["speed_mps"] - _limit_at(route, frame["position_m"].to_numpy())).max() <= 0.05
-
-
-# Above 33.6 m/s (121 km/h) the class 232's back-EMF exceeds its 700 V maximum; then
-# feedback_control's fmin(fmax(demand, back-EMF), upper limit) returns the upper limit,
-# below the back-EMF, and the motor current turns negative although the generator feeds
-# through a rectifier. The "auto" reference (90 % of the line's limit) ignores the
-# locomotive's 120 km/h top speed, so it asks for such speeds on these tracks.
-REGENERATES = {
-    "SE_Vasteras_Kolback",
-    "CH_Fribourg_Bern",
-    "00_var_gradient_minus_10",
-    "00_var_gradient_minus_5",
-}
 
 
 @pytest.mark.parametrize("track", TRACKS)
@@ -384,11 +371,17 @@ def test_line_report_writes_its_files_and_balances_energy(tmp_path):
     assert eb["friction brakes"] > 0.1 * eb["work at the rim"]  # the descent is braked
     assert eb["drawn (DC link)"] > eb["work at the rim"] > 0
     assert m["distance_m"] == pytest.approx(6000.0 - m["train_length_m"], abs=1.0)
+    # The shares at the power and current limits, counted again from the CSV's power and
+    # motor currents (not from the labels they were split into).
     shares = m["time_share"]
-    assert 0.0 <= shares["any_traction_limit"] <= 1.0
-    assert shares["power_limit"] + shares["current_limit"] + shares["voltage_limit"] == pytest.approx(
-        shares["any_traction_limit"]
-    )
+    frame = pd.read_csv(out / "feedback.csv")
+    train = load_train("class232_freight")
+    motors = [c for c in frame.columns if c.endswith("_current_A") and c != "current_A"]
+    at_power = frame["power_W"] >= (1 - 1e-3) * train.power_max_W
+    at_current = frame[motors].abs().max(axis=1) >= (1 - 1e-3) * train.current_max_A
+    assert shares["power_limit"] > 0.05  # the 10-wagon train climbs at full power
+    assert shares["power_limit"] == pytest.approx(at_power.mean(), abs=0.02)
+    assert shares["current_limit"] == pytest.approx(at_current.mean(), abs=0.02)
     assert m["journey_time_s"] > m["distance_m"] / 20.0
     text = (out / "report.md").read_text()
     assert "short_line" in text and "max (v − limit at the front position)" in text
@@ -760,7 +753,7 @@ def test_integrator_jacobian_is_the_models(fidelity: str, yaw: bool) -> None:
     )
     if not model.geometry._bernstein_works:
         assert model.ode_integrator is model.ode_brake  # the fallback: CasADi's own Jacobian
-        return
+        pytest.skip("this CasADi evaluates B-splines wrongly: no custom Jacobian to check")
     assert model.ode_integrator is not model.ode_brake
     # CVODES differentiates by the state only; a Jacobian in the parameters would be paid at
     # every Jacobian evaluation (197 s instead of 38 s with 40 wagons at multibody fidelity)
