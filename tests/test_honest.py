@@ -21,7 +21,7 @@ from rail_ocp import FeedbackSettings, TrainModel, load_route, load_train, simul
 from rail_ocp.cli import app
 from rail_ocp.interrupt import interruptible
 from rail_ocp.scenario import scenario_dir
-from rail_ocp.simulate.integrate import DivergedError
+from rail_ocp.simulate.integrate import DivergedError, SimulationError
 from rail_ocp.simulate.reach import reach
 from rail_ocp.simulate.stability import critical_gain, detect_limit_cycle
 
@@ -148,6 +148,48 @@ def test_inverse_summary_has_the_reach_of_nlp_and_round_trip(inverse_result):
 
     assert reach(inverse_result.nlp).out_of_reach_share == 0.0
     assert summary(inverse_result.roundtrip)["reach"]["out_of_reach_share"] == 0.0
+
+
+def _short_steep_route(tmp_path: Path) -> Path:
+    """3 m flat, 3 m at 1 in 5, 3 m flat: a short climb the 7 V train crawls up."""
+    path = tmp_path / "short_steep.toml"
+    path.write_text(
+        '[route]\nname = "short_steep"\nsmoothing_length_m = 0.05\n'
+        '[[sections]]\nname = "flat1"\nlength_m = 3.0\n'
+        f'[[sections]]\nname = "incline"\nlength_m = 3.0\ngradient = "{STEEP_GRADIENT}"\n'
+        '[[sections]]\nname = "flat2"\nlength_m = 3.0\n'
+        "[[speed_limits]]\nposition_m = 0.0\nspeed_mps = 0.5\n"
+        '[start]\nrear_position_m = 0.0\n[finish]\nbody = "front"\nsection = "flat2"\n'
+    )
+    return path
+
+
+def test_stall_names_its_position_and_cause(tmp_path):
+    _, weak = _steep_files(tmp_path)
+    weaker = weak.read_text().replace(f"voltage_max_V = {WEAK_VOLTAGE_MAX_V}", "voltage_max_V = 4.0", 1)
+    (tmp_path / "weaker.toml").write_text(weaker)
+    model = TrainModel(load_train(tmp_path / "weaker.toml"), load_route(_short_steep_route(tmp_path)))
+    with pytest.raises(SimulationError, match=r"stalled at t = [\d.]+ s at 3\.\d\d m") as exc:
+        simulate_feedback(model, FeedbackSettings())
+    assert "at its voltage limit 4 V on a gradient of 200.0 permil" in str(exc.value)
+
+
+@pytest.mark.slow
+def test_inverse_says_a_steep_climb_was_out_of_reach(tmp_path):
+    # Ipopt reports Solve_Succeeded (the NLP's optimum exists) at a tracking error of
+    # 0.40 m/s: the last line must say the reference was out of reach, and why.
+    _, weak = _steep_files(tmp_path)
+    out = tmp_path / "out"
+    args = ["inverse", "--route", str(_short_steep_route(tmp_path)), "--train", str(weak), "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "Solve_Succeeded" in result.stdout
+    last = result.stdout.strip().splitlines()[-1]
+    assert last.startswith("reach: the reference was out of reach") and "voltage" in last
+    summary = json.loads((out / "inverse_summary.json").read_text())
+    for key in ("reach", "reach_nlp"):
+        assert summary[key]["out_of_reach_share"] > 0.5
+        assert any(r["start_m"] <= 3.5 and r["end_m"] >= 5.5 for r in summary[key]["ranges_m"])
 
 
 # ------------------------------------------------------------------ Ctrl-C

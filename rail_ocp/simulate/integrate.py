@@ -277,7 +277,12 @@ def _run(
         xs.append(xf)
         ts.append(t_start + grid)
         if t_start > 1.0 and np.all(np.abs(xf[model.slices()["v"], -1]) < 1e-4):
-            raise SimulationError(f"the train stalled at t = {t_start + grid[-1]:.1f} s, before the finish")
+            pall_now = np.concatenate([p, extra_values, [t_start]])
+            volt_now = float(control(xf[:, -1], grid[-1], pall_now)[0])
+            raise SimulationError(
+                f"the train stalled at t = {t_start + grid[-1]:.1f} s at {xf[0, -1]:.2f} m, before the finish: "
+                + _stall_cause(model, float(xf[0, -1]), volt_now)
+            )
         x = xf[:, -1]
         t_start += grid[-1]
         n_chunk = min(2 * n_chunk, n_full)
@@ -286,6 +291,15 @@ def _run(
     u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
     u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
     return t_all, x_all, u_all, b_all, float(finish_time)
+
+
+def _stall_cause(model: TrainModel, position_m: float, voltage_V: float) -> str:
+    """Why a train stands: the voltage against its limit, and the gradient there."""
+    train = model.train
+    gradient = float(model.geometry.gradient_at([position_m])[0])
+    at_limit = voltage_V >= train.voltage_max_V * (1 - 1e-3)
+    volts = f"at its voltage limit {train.voltage_max_V:g} V" if at_limit else f"at {voltage_V:.3g} V"
+    return f"{volts} on a gradient of {1000 * gradient:.1f} permil"
 
 
 def physical_bounds(model: TrainModel) -> dict[str, float]:
