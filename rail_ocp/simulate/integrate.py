@@ -48,7 +48,7 @@ class DivergedError(SimulationError):
 # A state beyond these multiples of the model's own limits is divergence, not a journey.
 _DIVERGED_SPEED_FACTOR = 3.0  # of the route's highest speed limit, forwards
 _DIVERGED_BACKWARD_FACTOR = 1.0  # of it, backwards
-_DIVERGED_ELECTRIC_FACTOR = 10.0  # of the voltage limits, and of the current limit
+_DIVERGED_ELECTRIC_FACTOR = 10.0  # of the voltage limits, and of the largest motor current
 
 
 @dataclass(frozen=True)
@@ -304,23 +304,29 @@ def _stall_cause(model: TrainModel, position_m: float, voltage_V: float) -> str:
 
 def physical_bounds(model: TrainModel) -> dict[str, float]:
     """Bounds no run of this model crosses unless it diverged: the fastest forward and
-    backward speed, the largest voltage and motor current (in absolute value)."""
+    backward speed (multiples of the route's top speed limit), the largest voltage (a
+    multiple of the controller's limits) and motor current (a multiple of the largest a
+    motor can draw: the top voltage plus the back-EMF at the speed bound, over its
+    resistance; a forward run applies no current limit, so a start at a fixed voltage may
+    exceed ``current_max_A`` many times)."""
     train = model.train
     v_top = max(v for _, v in model.route.speed_limits_mps)
-    volt = _DIVERGED_ELECTRIC_FACTOR * max(abs(train.voltage_min_V), abs(train.voltage_max_V))
-    if train.current_max_A is not None:
-        current = _DIVERGED_ELECTRIC_FACTOR * train.current_max_A
-    elif train.motors:  # the stall current at the top voltage
-        current = (
-            _DIVERGED_ELECTRIC_FACTOR * abs(train.voltage_max_V) / min(m.resistance_ohm for m in train.motors)
-        )
-    else:
-        current = math.inf
+    speed_max = _DIVERGED_SPEED_FACTOR * v_top
+    volt = max(abs(train.voltage_min_V), abs(train.voltage_max_V))
+    current = max(
+        (
+            (volt + m.back_emf_V_per_rad_per_s * m.gear_ratio * speed_max / (0.5 * m.wheel_diameter_m))
+            / m.resistance_ohm
+            for m in train.motors
+            if m.resistance_ohm > 0
+        ),
+        default=math.inf,
+    )
     return {
-        "speed_max_mps": _DIVERGED_SPEED_FACTOR * v_top,
+        "speed_max_mps": speed_max,
         "speed_min_mps": -_DIVERGED_BACKWARD_FACTOR * v_top,
-        "voltage_abs_max_V": volt,
-        "current_abs_max_A": current,
+        "voltage_abs_max_V": _DIVERGED_ELECTRIC_FACTOR * volt,
+        "current_abs_max_A": _DIVERGED_ELECTRIC_FACTOR * current,
     }
 
 

@@ -235,7 +235,7 @@ def detect_limit_cycle(
     reaches one limit only (on the test route at K = 2500 the voltage chatters between 0 V
     and about 13 V) and one that reaches none. A stable loop's transients at a section
     change, or a journey's long stays at a limit, swing a few times at most (test route,
-    K = 500: none; CH_StGallen_Wil with 40 wagons, K = 500: none above 5 %).
+    K = 500: none; CH_StGallen_Wil, 40 wagons at vehicle fidelity, K = 500: none).
     """
     from scipy.ndimage import uniform_filter1d
 
