@@ -2,9 +2,11 @@
 
 * :mod:`~rail_ocp.simulate.integrate`: forward, feedback IS and voltage-history runs.
 * :mod:`~rail_ocp.simulate.stability`: the feedback loop's linearisation and limit cycles.
+* :mod:`~rail_ocp.simulate.reach`: where a trajectory could not follow its reference, and why.
 """
 
 from rail_ocp.simulate.integrate import (
+    DivergedError,
     FeedbackSettings,
     IntegratorSettings,
     SimulationError,
@@ -14,6 +16,7 @@ from rail_ocp.simulate.integrate import (
 )
 
 __all__ = [
+    "DivergedError",
     "FeedbackSettings",
     "IntegratorSettings",
     "SimulationError",
