@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
@@ -1022,6 +1023,7 @@ def _solve_split(
     receiver, sender = ctx.Pipe(duplex=False)
 
     def second_half() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the first's: it ends this one
         try:
             message: tuple[str, Any] = ("ok", list(windows(x_split, t_split, m, "second process, window")))
         except Exception as exc:  # reported to the first process, which solves on alone
