@@ -193,11 +193,21 @@ def test_inverse_says_a_steep_climb_was_out_of_reach(tmp_path):
 
 
 # ------------------------------------------------------------------ Ctrl-C
-def test_interruptible_turns_a_cvodes_failure_into_keyboard_interrupt():
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler, whatever this process inherited (a job started in the
+    background of a shell without job control ignores SIGINT)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_interruptible_turns_a_cvodes_failure_into_keyboard_interrupt(python_sigint):
     x = ca.SX.sym("x", 2)
     dae = {"x": x, "ode": ca.vertcat(x[1], -1000 * x[0])}
     opts = {"max_num_steps": 10**8, "reltol": 1e-12, "abstol": 1e-12}
-    integ = ca.integrator("osc", "cvodes", dae, 0.0, np.linspace(0.01, 1e5, 1000), opts)
+    # about a minute of CVODES uninterrupted; the signal comes after 0.5 s
+    integ = ca.integrator("osc", "cvodes", dae, 0.0, np.linspace(0.01, 2e3, 1000), opts)
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
@@ -231,6 +241,8 @@ def test_ctrl_c_stops_the_command_says_interrupted_and_writes_nothing(tmp_path, 
     proc = subprocess.Popen(
         [sys.executable, "-m", "rail_ocp.cli", *args, "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        # Python installs its SIGINT handler only where SIGINT is not ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     seen = []
     for line in proc.stderr:  # the solver has started once this line is logged
