@@ -235,14 +235,14 @@ def _run(
     volt_s, brake_s = control(x_s, t_s, p_s)
     dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])}
     opts = _cvodes_options(model, settings)
-    integrators: dict[int, ca.Function] = {}
+    integrators: dict[int, ca.Function] = {}  # by chunk length
     finish_pos = ca.Function("finish_pos", [model.x], [model.body_positions_expr(model.x)[body]])
 
     x = model.initial_state()
     xs, ts = [x.reshape(-1, 1)], [np.array([0.0])]
     t_start = 0.0
-    # The chunks grow from a 32nd of the full length, doubling: a run that diverges from
-    # the start (a loop past its critical gain, unclipped) is stopped after a short chunk.
+    # The first chunk is a 32nd of the others: a run that diverges from the start (a loop
+    # past its critical gain, unclipped) is stopped after it.
     n_chunk = max(1, -(-n_full // 32))
     while True:
         grid = settings.dt_s * np.arange(1, n_chunk + 1)
@@ -264,7 +264,7 @@ def _run(
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
-        _check_physical(model, xf, control, np.concatenate([p, extra_values, [t_start]]), t_start + grid)
+        _check_physical(model, xf, t_start + grid)
         pos = np.array(finish_pos(xf)).ravel()
         crossed = _crossing(
             np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
@@ -285,11 +285,12 @@ def _run(
             )
         x = xf[:, -1]
         t_start += grid[-1]
-        n_chunk = min(2 * n_chunk, n_full)
+        n_chunk = n_full
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
     u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
     u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
+    _check_physical(model, x_all, t_all, u_all)
     return t_all, x_all, u_all, b_all, float(finish_time)
 
 
@@ -331,13 +332,15 @@ def physical_bounds(model: TrainModel) -> dict[str, float]:
 
 
 def _check_physical(
-    model: TrainModel, xf: np.ndarray, control: ca.Function, pall: np.ndarray, t_s: np.ndarray
+    model: TrainModel, xf: np.ndarray, t_s: np.ndarray, voltage_V: np.ndarray | None = None
 ) -> None:
-    """Raise :class:`DivergedError` at the first output sample of a chunk that leaves
-    :func:`physical_bounds`."""
+    """Raise :class:`DivergedError` at the first output sample that leaves
+    :func:`physical_bounds`. During the run the states are checked after every chunk (a
+    voltage far out of bounds drives the current out of bounds at once); the voltage itself,
+    once the run is over."""
     bounds = physical_bounds(model)
     sl = model.slices()
-    volt = np.array(control.map(xf.shape[1])(xf, t_s.reshape(1, -1) - pall[-1], pall)[0]).ravel()
+    volt = np.zeros(xf.shape[1]) if voltage_V is None else voltage_V
     speeds, currents = xf[sl["v"]], xf[sl["i"]]
     checks = [
         (~np.all(np.isfinite(xf), axis=0), "a state is not a finite number"),
