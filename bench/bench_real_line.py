@@ -223,7 +223,7 @@ def inverse_child(case: str) -> None:
     else:
         s = res.stats
         out |= {
-            "success": bool(s["ipopt_success"]),
+            "success": True,  # a failed solve raises InverseError (above)
             "solve_inverse_s": time.perf_counter() - t1,
             "roundtrip_journey_time_s": res.roundtrip.journey_time_s,
             "warm_start_journey_time_s": res.warm_start.journey_time_s,

@@ -173,7 +173,8 @@ TrackingOpt = Annotated[
 
 
 def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn the errors a user can cause into one line on stderr and exit code 1."""
+    """Turn the errors a user can cause into one line on stderr and exit code 1, and
+    Ctrl-C into "interrupted" and exit code 130 (commands write last: nothing is written)."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -181,6 +182,9 @@ def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
             return func(*args, **kwargs)
         except (RailOcpError, OSError) as exc:
             _one_line(exc)
+        except KeyboardInterrupt:
+            err_console.print("interrupted", highlight=False)
+            raise typer.Exit(130) from None
 
     return wrapper
 
@@ -504,7 +508,14 @@ def feedback(
         _check_size(model, dt, v_des)
         sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
         extra = _loop_checks(model, sol, gain)
-        _write(sol, rs, "feedback", plot, quiet, extra)
+        summ = _write(sol, rs, "feedback", plot, quiet, extra)
+    _print_reach(summ, quiet)
+
+
+def _print_reach(summ: dict[str, Any], quiet: bool, key: str = "reach") -> None:
+    """The command's last line: where the reference was out of the train's reach."""
+    if not quiet and summ.get(key) is not None:
+        console.print(escape(summ[key]["line"]), highlight=False)
 
 
 def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
@@ -529,11 +540,13 @@ def _loop_checks(model: Any, sol: Any, gain: float) -> dict[str, Any]:
         "limit_cycle": cycle.detected,
         "voltage_saturated_fraction": cycle.saturated_fraction,
         "voltage_limit_switches": cycle.limit_switches,
+        "voltage_swings": cycle.swings,
     }
     if cycle.detected:
         log.warning(
-            "warning: saturated limit cycle: the voltage switches %d times between its limits; "
-            "no steady values are reported", cycle.limit_switches,
+            "warning: limit cycle: the voltage switches %d times between its limits and swings %d times "
+            "about its mean, at a limit %.0f %% of the time; no steady values are reported",
+            cycle.limit_switches, cycle.swings, 100 * cycle.saturated_fraction,
         )  # fmt: skip
     return extra
 
@@ -653,6 +666,10 @@ def inverse(
     col, ipopt = _nlp_settings(
         interval, degree, voltage_profile, regularisation, linear_solver, tol, max_iter, window, parallel
     )
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.reports.export import solution_frame
+    from rail_ocp.simulate.reach import reach
+
     with _results(out, "inverse_summary.json", quiet) as rs:
         model = _model(route, train, wagons, load, fidelity)
         _check_size(model, dt, v_des, (interval, degree, window))
@@ -663,10 +680,10 @@ def inverse(
             ipopt,
             output=IntegratorSettings(dt_s=dt, compile=compile),
         )
-        _write(result.roundtrip, rs, "inverse", plot, quiet)
-        from rail_ocp.io.files import write_csv
-        from rail_ocp.reports.export import solution_frame
-
+        nlp_reach = reach(result.nlp)
+        summ = _write(
+            result.roundtrip, rs, "inverse", plot, quiet, {"reach_nlp": nlp_reach and nlp_reach.as_dict()}
+        )
         write_csv(solution_frame(result.nlp), rs.path("inverse_nlp.csv"))  # the NLP's own trajectory
     if not quiet:
         s = result.stats
@@ -676,6 +693,7 @@ def inverse(
             f"{s['tracking_max_after_1s_mps']:.2e} m/s (NLP), {s['roundtrip_tracking_max_after_1s_mps']:.2e} m/s "
             f"(round trip); NLP vs round trip {s['roundtrip_speed_difference_max_mps']:.2e} m/s"
         )
+    _print_reach(summ, quiet, "reach_nlp" if summ.get("reach_nlp") else "reach")
 
 
 @app.command()

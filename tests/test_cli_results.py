@@ -396,4 +396,4 @@ def test_the_inverse_reports_its_windows_and_writes_its_set(tmp_path):
     windows = [s for s in seen if s[0] == "inverse"]
     assert windows and windows[0][3] == "window 1"
     assert all(0 <= d <= t for _, d, t, _ in windows)
-    assert sorted(verify_set(tmp_path, "inverse_summary.json")) == ["inverse.csv"]
+    assert sorted(verify_set(tmp_path, "inverse_summary.json")) == ["inverse.csv", "inverse_nlp.csv"]

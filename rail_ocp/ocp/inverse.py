@@ -213,7 +213,6 @@ def _window_stats(
         "ipopt_status": statuses[-1]
         if len(set(statuses)) == 1
         else ", ".join(f"{name} ({statuses.count(name)} windows)" for name in dict.fromkeys(statuses)),
-        "ipopt_success": True,
         "ipopt_iterations": split_info.pop("iterations", sum(win.iterations for win in kept)),
         "nlp_variables": tr.n_variables,
         "nlp_constraints": tr.n_constraints,

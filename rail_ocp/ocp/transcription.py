@@ -30,6 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from rail_ocp.interrupt import interruptible
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import InverseError, IpoptSettings, ipopt_options
 from rail_ocp.simulate.integrate import finish_point
@@ -533,14 +534,15 @@ class Transcription:
         )
         lay = self.layout
         w0 = np.clip(w0, bounds.lbw, bounds.ubw)
-        sol = self.solver(
-            x0=w0,
-            p=np.concatenate([self.p, [t0_s], np.asarray(targets, dtype=float)]),
-            lbx=bounds.lbw,
-            ubx=bounds.ubw,
-            lbg=bounds.lbg,
-            ubg=bounds.ubg,
-        )
+        with interruptible():  # Ctrl-C in Ipopt is a KeyboardInterrupt, not a failed solve
+            sol = self.solver(
+                x0=w0,
+                p=np.concatenate([self.p, [t0_s], np.asarray(targets, dtype=float)]),
+                lbx=bounds.lbw,
+                ubx=bounds.ubw,
+                lbg=bounds.lbg,
+                ubg=bounds.ubg,
+            )
         st = self.solver.stats()
         if not st["success"]:
             raise InverseError(

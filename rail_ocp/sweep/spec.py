@@ -305,7 +305,7 @@ def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec from a TOML file (a file that cannot be read or is
     not TOML raises :class:`rail_ocp.scenario.ScenarioError`, a bad spec :class:`SpecError`)."""
-    from rail_ocp.scenario.loader import _read_toml
+    from rail_ocp.scenario.loader import read_toml
 
     path = Path(path)
-    return parse_spec(_read_toml(path, "sweep"), path)
+    return parse_spec(read_toml(path, "sweep"), path)
