@@ -112,8 +112,8 @@ class RouteGeometry:
     def profiles_expr(self, s: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Smoothed gradient and curvature at chainage ``s``.
 
-        A profile with more than :attr:`TABLE_THRESHOLD` breakpoints is read from a lookup
-        table, and where both are, from one table with both columns: on a real line the
+        Where a profile has more than :attr:`TABLE_THRESHOLD` breakpoints, both are read
+        from one lookup table with both columns (see :attr:`_uses_both_tables`): on a real line the
         two lookups per body and time point are most of the cost of evaluating the model
         (one two-column call costs about what one single-column call does). That table is
         the fitted spline rewritten in Bernstein form (:attr:`_value_table`): the same
@@ -125,19 +125,7 @@ class RouteGeometry:
             grad = ca.vertcat(*[b[0] for b in both]).reshape(s.shape)
             kappa = ca.vertcat(*[b[1] for b in both]).reshape(s.shape)
             return grad, kappa
-        grad_table = len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
-        curv_table = len(self._curvature_breaks) > self.TABLE_THRESHOLD
-        grad = _apply(self._gradient_table, s) if grad_table else self._gradient_sum(s)
-        kappa = _apply(self._curvature_table, s) if curv_table else self._curvature_sum(s)
-        return grad, kappa
-
-    @cached_property
-    def _gradient_table(self) -> ca.Function:
-        return self._table("gradient_table", self._gradient_steps)
-
-    @cached_property
-    def _curvature_table(self) -> ca.Function:
-        return self._table("curvature_table", self._curvature_steps)
+        return self._gradient_sum(s), self._curvature_sum(s)
 
     @cached_property
     def _profile_table(self) -> ca.Function:
@@ -237,10 +225,15 @@ class RouteGeometry:
 
     @property
     def _uses_both_tables(self) -> bool:
-        """Whether both profiles are tables, read through the one two-column table."""
+        """Whether the profiles are read through the one two-column table: where either
+        has more than :attr:`TABLE_THRESHOLD` breakpoints. A table for one profile and a
+        sum for the other would leave the NLP's derivatives differentiating through the
+        table's call node, once per AD direction (:meth:`profiles_taylor` needs both
+        columns): on the test route four times over (16 gradient and 8 curvature
+        breakpoints) that made the Jacobian and Hessian 5x as costly per interval."""
         return (
             len(self.route.gradients) - 1 > self.TABLE_THRESHOLD
-            and len(self._curvature_breaks) > self.TABLE_THRESHOLD
+            or len(self._curvature_breaks) > self.TABLE_THRESHOLD
         )
 
     @cached_property
@@ -454,11 +447,6 @@ def _profile_values(
         values[lo:hi] += jump * u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
         values[lo:hi] += ramp * (w * u**4 * (2.5 - 3.0 * u + u**2) + np.maximum(x - 0.5 * w, 0.0))
     return values
-
-
-def _apply(fun: ca.Function, s: ca.SX) -> ca.SX:
-    """Apply a scalar function to every entry of ``s``."""
-    return ca.vertcat(*[fun(s[i]) for i in range(s.numel())]).reshape(s.shape)
 
 
 def _eval(fun: ca.Function, s_m: np.ndarray) -> np.ndarray:

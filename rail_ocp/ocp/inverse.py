@@ -183,6 +183,9 @@ _JOIN_TOLERANCE = 1e-2
 # 469 kN (the short look-ahead pulls away harder); 10 wagons (28 states) gain less and
 # track worse (rms 1.602 against 1.484 m/s), so they keep 50 s windows.
 _MANY_STATES = 50
+# One NLP over the journey reads its guess on the warm start re-timed where it tracks its
+# reference within this fraction of the reference speed (see _tracking_clock).
+_CLOCK_TRACKING = 0.05
 _LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
 
 
@@ -493,6 +496,9 @@ def solve_inverse(
     # the warm start's finish-body position, made monotone to invert it (it can roll back
     # by millimetres at the start)
     ws_pos = np.maximum.accumulate(np.array(finish_position.map(ws_states.shape[1])(ws_states)).ravel())
+    # The clock the guess is read on: with one NLP over the journey, the warm start re-timed
+    # to follow its reference (see _tracking_clock); with windows its own.
+    ws_clock = _tracking_clock(warm_start) if col.window_s is None else ws_time
     fraction = col.horizon_margin_fraction
     if fraction is None:  # on a full-scale line the optimum can arrive well after the warm start
         fraction = 0.05 if full_scale(model) else 0.0
@@ -729,6 +735,7 @@ def solve_inverse(
     except RuntimeError as exc:
         raise InverseError(f"cannot set up Ipopt: {str(exc).splitlines()[-1]}") from None
     t_build = time.perf_counter()
+    cpu_build = time.process_time()
 
     # ---------------------------------------------------------------- the windows
     # One NLP of n_int intervals serves every window: the window's start time (and, by
@@ -781,15 +788,15 @@ def solve_inverse(
 
             times = (t_ws, keep_time, tf0, tf1)
             guess_z = (
-                np.vstack([np.interp(_warm_time(t_loc, *times), ws_time, row) for row in ws_states])
+                np.vstack([np.interp(_warm_time(t_loc, *times), ws_clock, row) for row in ws_states])
                 / scale[:, None]
             )
             guess_z[:, 0] = x_start / scale
-            guess_v = np.interp(_warm_time(t_v, *times), ws_time, warm_start.voltage_V) / v_scale
+            guess_v = np.interp(_warm_time(t_v, *times), ws_clock, warm_start.voltage_V) / v_scale
             guess_b = np.zeros(nb_ctrl)
             if braked and warm_start.brake_N is not None:
                 guess_b = (
-                    np.interp(_warm_time(t_grid + 0.5 * h, *times), ws_time, warm_start.brake_N)
+                    np.interp(_warm_time(t_grid + 0.5 * h, *times), ws_clock, warm_start.brake_N)
                     / train.brake_max_force_N
                 )
             lbw[:nx] = ubw[:nx] = x_start / scale
@@ -855,6 +862,7 @@ def solve_inverse(
             windows, x_initial, m, keep_time, warm_start, _join_difference(long_model, warm_start, scale, p)
         )
     t_solve = time.perf_counter()
+    cpu_solve = time.process_time()
     # with two processes, every iteration of both (the windows solved twice included)
     iterations = split_info.pop("iterations", sum(win.iterations for win in kept))
     statuses = [win.status for win in kept]
@@ -870,6 +878,8 @@ def solve_inverse(
         "ipopt_success": True,
         "ipopt_iterations": iterations,
         "solve_time_s": t_solve - t_build,
+        # this process's CPU time in the windows (with two processes, this one's alone)
+        "solve_cpu_time_s": cpu_solve - cpu_build,
         "build_time_s": t_build - t_warm,
         "warm_start_time_s": t_warm - t_start,
         "nlp_variables": int(nw),
@@ -921,6 +931,30 @@ class _Window:
     status: str
     objective: float
     last: bool
+
+
+def _tracking_clock(warm_start: Solution) -> np.ndarray:
+    """The warm start's sample times, re-timed to a train that follows the reference.
+
+    A feedback warm start lags its reference by order 1/K in speed (0.011 m/s at K = 500
+    on the test route), so its position falls behind the optimum's by a distance that
+    grows with the journey (0.6 m after 55 s, 2.5 m after 260 s), and a guess read at the
+    same time puts every gradient and curvature step, smoothed over centimetres, seconds
+    away from where the optimum meets it: on the test route four times over Ipopt needed
+    9-10 iterations instead of 4. Where the warm start is within
+    ``_CLOCK_TRACKING`` of its reference speed, the optimum is taken to follow the
+    reference exactly, so the guess covers the warm start's path at the reference's
+    speed: the clock runs at ``v / v_ref`` of the warm start's (with a reference by time
+    this takes the reference at the warm start's time, not the optimum's, which differ
+    only while the reference changes). Elsewhere (at rest, at a power limit) it runs at
+    the warm start's rate. Same optimum, fewer iterations: 3 instead of 4 on the test
+    route, 5 instead of 9-10 on it four times over.
+    """
+    speed, ref_speed = warm_start.speed_mps, warm_start.reference_speed_mps
+    rate = speed / np.maximum(ref_speed, 1e-9)
+    rate = np.where((ref_speed > 0) & (np.abs(rate - 1.0) < _CLOCK_TRACKING), rate, 1.0)
+    t = warm_start.time_s
+    return t[0] + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
 
 
 def _warm_time(t_local: np.ndarray, t_ws: float, keep_s: float, tf_keep: float, tf_over: float) -> np.ndarray:
