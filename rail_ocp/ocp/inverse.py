@@ -19,6 +19,9 @@ Transcription
 * Every state, the voltage, the constraints and the objective are scaled to order one:
   deflections by 1e-4 m, speeds by the desired speed, currents by the stall current of a
   steady state, chainage by 10 m; the tracking term is divided by the warm start's.
+* The guess is the warm start; one NLP over the whole journey reads it on a clock re-timed
+  to follow the reference (``_tracking_clock``), so that a feedback warm start's lag does
+  not accumulate into a position error that grows with the journey.
 * On full-scale lines the journey is solved in overlapping windows, one after the other
   (``CollocationSettings.window_s``): with a reference by position each is a stretch of
   route on a schedule fixed in advance, and a heavy train's windows are shared between
