@@ -222,8 +222,11 @@ class IpoptSettings:
         took 375 iterations under SCOTCH and 16 under AMD.
     mu_init, warm_start_init_point
         Ipopt's initial barrier parameter and whether it starts from the given point as a
-        warm start; ``None``: 1e-6 on every route, with the warm start on routes shorter
-        than 1 km (the feedback warm start is then close to the optimum) and without it on
+        warm start; ``None``: 1e-9 with the warm start on routes shorter than 1 km (the
+        feedback warm start is then close to the optimum, and no voltage bound is active
+        at it, so the barrier's stages are not needed: on the test route four times over
+        as one NLP 3 iterations instead of 5 at 1e-6, the test route itself 3 either
+        way, the same optimum), and 1e-6 without the warm start on
         full-scale lines (where it is not: warm_start_init_point took 1.8x more
         iterations on CH_StGallen_Wil with one wagon). On CH_StGallen_Wil at tol 1e-6,
         mu_init 1e-5 instead of 1e-3 took 469 instead of 590 iterations with 40 wagons
@@ -341,7 +344,7 @@ def _auto_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     return replace(
         ipopt,
         tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-5),
-        mu_init=ipopt.mu_init if ipopt.mu_init is not None else 1e-6,
+        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-9 if short else 1e-6),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
             ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short
