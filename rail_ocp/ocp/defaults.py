@@ -125,7 +125,7 @@ def resolve_ipopt(ipopt: IpoptSettings, model: TrainModel) -> IpoptSettings:
     return replace(
         ipopt,
         tol=ipopt.tol if ipopt.tol is not None else (1e-8 if short else 1e-5),
-        mu_init=ipopt.mu_init if ipopt.mu_init is not None else 1e-6,
+        mu_init=ipopt.mu_init if ipopt.mu_init is not None else (1e-9 if short else 1e-6),
         max_iter=ipopt.max_iter if ipopt.max_iter is not None else (100 if short else 500),
         warm_start_init_point=(
             ipopt.warm_start_init_point if ipopt.warm_start_init_point is not None else short

@@ -292,7 +292,7 @@ def solve_inverse(
         col.voltage_profile,
         p,
     )
-    t_build = time.perf_counter()
+    t_build, cpu_build = time.perf_counter(), time.process_time()
     log.info(
         "inverse NLP: windows of %d intervals of %s%.3g s (%s), degree %d, %d variables, %d constraints",
         tr.n_int, "about " if schedule.by_position else "", tr.h,
@@ -300,15 +300,17 @@ def solve_inverse(
         tr.d, tr.n_variables, tr.n_constraints,
     )  # fmt: skip
 
-    warm = WarmTrack.of(warm_start, model_no_yaw, tr.finish_body)
+    warm = WarmTrack.of(warm_start, model_no_yaw, tr.finish_body, retime=not schedule.windowed)
     split = split_point(warm_start, schedule.horizon_s) if split_allowed(col, schedule) else None
     difference = join_difference(model_no_yaw, warm_start, tr.scale, p) if split is not None else None
     kept, split_info = run_windows(tr, schedule, warm, model_no_yaw.initial_state(), split, difference)
-    t_solve = time.perf_counter()
+    t_solve, cpu_solve = time.perf_counter(), time.process_time()
 
     stats = _window_stats(kept, split_info, tr, schedule)
     stats |= {
         "solve_time_s": t_solve - t_build,
+        # this process's CPU time in the windows (with two processes, this one's alone)
+        "solve_cpu_time_s": cpu_solve - cpu_build,
         "build_time_s": t_build - t_warm,
         "warm_start_time_s": t_warm - t_start,
         "voltage_profile": col.voltage_profile,

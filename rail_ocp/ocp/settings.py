@@ -146,9 +146,11 @@ class IpoptSettings:
         took 375 iterations under SCOTCH and 16 under AMD.
     mu_init, warm_start_init_point
         Ipopt's initial barrier parameter and whether it starts from the given point as a
-        warm start; ``None``: 1e-6 on every route, with the warm start on routes shorter
-        than 1 km (the feedback warm start is then close to the optimum) and without it on
-        full-scale lines (where it is not: warm_start_init_point took 1.8x more
+        warm start; ``None``: 1e-9 with the warm start on routes shorter than 1 km (the
+        feedback warm start is then close to the optimum, and no voltage bound is active
+        at it, so the barrier's stages are not needed: on the test route four times over
+        as one NLP 3 iterations instead of 5 at 1e-6, the test route itself 3 either
+        way, the same optimum), and 1e-6 without the warm start on full-scale lines (where it is not: warm_start_init_point took 1.8x more
         iterations on CH_StGallen_Wil with one wagon). On CH_StGallen_Wil at tol 1e-6,
         mu_init 1e-5 instead of 1e-3 took 469 instead of 590 iterations with 40 wagons
         (103 instead of 193 on the first 6 km; 1e-4: 147, 1e-6: 110); at tol 1e-5, 1e-6

@@ -68,6 +68,9 @@ _SPLIT_SPAN_WINDOWS = 2.0
 _JOIN_SPEED_TOLERANCE = 1e-3
 _JOIN_TOLERANCE = 1e-2
 # Above this many states per time point, full-scale windows are 12 s long: an iteration's
+# One NLP over the journey reads its guess on the warm start re-timed where it tracks its
+# reference within this fraction of the reference speed (see tracking_clock).
+_CLOCK_TRACKING = 0.05
 
 
 @dataclass(frozen=True)
@@ -96,16 +99,46 @@ class WarmTrack:
     voltage_V: np.ndarray
     brake_N: np.ndarray | None
     finish_position_m: np.ndarray
+    guess_time_s: np.ndarray | None = None  # the clock the guess is read on; None: time_s
 
     @classmethod
-    def of(cls, warm_start: Solution, model: TrainModel, finish_body: int) -> WarmTrack:
-        """Read a warm start (a solution of ``model`` or of its yaw-free copy)."""
+    def of(cls, warm_start: Solution, model: TrainModel, finish_body: int, retime: bool = False) -> WarmTrack:
+        """Read a warm start (a solution of ``model`` or of its yaw-free copy); ``retime``:
+        read the guess on :func:`tracking_clock` (for one NLP over the whole journey)."""
         states = warm_start.states[: model.nx]
         position = ca.Function(
             "finish_position", [model.x], [model.body_positions_expr(model.x)[finish_body]]
         )
         pos = np.maximum.accumulate(np.array(position.map(states.shape[1])(states)).ravel())
-        return cls(warm_start.time_s, states, warm_start.voltage_V, warm_start.brake_N, pos)
+        clock = tracking_clock(warm_start) if retime else None
+        return cls(warm_start.time_s, states, warm_start.voltage_V, warm_start.brake_N, pos, clock)
+
+    @property
+    def guess_clock_s(self) -> np.ndarray:
+        """The times the guess is read at."""
+        return self.time_s if self.guess_time_s is None else self.guess_time_s
+
+
+def tracking_clock(warm_start: Solution) -> np.ndarray:
+    """The warm start's sample times, re-timed to a train that follows the reference.
+
+    A feedback warm start lags its reference by order 1/K in speed (0.011 m/s at K = 500
+    on the test route), so its position falls behind the optimum's by a distance that
+    grows with the journey (0.6 m after 55 s, 2.5 m after 260 s), and a guess read at the
+    same time puts every gradient and curvature step, smoothed over centimetres, seconds
+    away from where the optimum meets it: on the test route four times over Ipopt needed
+    9-10 iterations instead of 4. Where the warm start is within ``_CLOCK_TRACKING`` of
+    its reference speed, the optimum is taken to follow the reference exactly, so the
+    guess covers the warm start's path at the reference's speed: the clock runs at
+    ``v / v_ref`` of the warm start's (with a reference by time this takes the reference
+    at the warm start's time, not the optimum's, which differ only while the reference
+    changes). Elsewhere (at rest, at a power limit) it runs at the warm start's rate.
+    """
+    speed, ref_speed = warm_start.speed_mps, warm_start.reference_speed_mps
+    rate = speed / np.maximum(ref_speed, 1e-9)
+    rate = np.where((ref_speed > 0) & (np.abs(rate - 1.0) < _CLOCK_TRACKING), rate, 1.0)
+    t = warm_start.time_s
+    return t[0] + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
 
 
 @dataclass(frozen=True)
@@ -262,13 +295,13 @@ def solve_windows(
 
         times = (t_ws, keep_time, tf0, tf1)
         guess_z = np.vstack(
-            [np.interp(_warm_time(tr.t_points, *times), warm.time_s, row) for row in warm.states]
+            [np.interp(_warm_time(tr.t_points, *times), warm.guess_clock_s, row) for row in warm.states]
         )
         guess_z[:, 0] = x_start
-        guess_v = np.interp(_warm_time(tr.t_voltage, *times), warm.time_s, warm.voltage_V)
+        guess_v = np.interp(_warm_time(tr.t_voltage, *times), warm.guess_clock_s, warm.voltage_V)
         guess_b = None
         if tr.braked and warm.brake_N is not None:
-            guess_b = np.interp(_warm_time(tr.t_grid + 0.5 * h, *times), warm.time_s, warm.brake_N)
+            guess_b = np.interp(_warm_time(tr.t_grid + 0.5 * h, *times), warm.guess_clock_s, warm.brake_N)
         w0 = tr.guess(guess_z, guess_v, guess_b, np.array([tf0, tf1][: tr.n_segments]))
         n_win = i + 1 if by_position else len(starts)
         where = f" in window {i + 1} (t = {t0:.1f} s, at {pos_here:.0f} m)" if n_win > 1 else ""

@@ -307,15 +307,25 @@ def _stall_cause(model: TrainModel, position_m: float, voltage_V: float) -> str:
 
 def physical_bounds(model: TrainModel) -> dict[str, float]:
     """Bounds no run of this model crosses unless it diverged: the fastest forward and
-    backward speed (multiples of the route's top speed limit), the largest voltage (a
+    backward speed (multiples of the route's top speed limit, or forwards of the motors'
+    no-load speed at the top voltage where that is higher: a forward run at the voltage
+    limit is not bound by the speed limits), the largest voltage (a
     multiple of the controller's limits) and motor current (a multiple of the largest a
     motor can draw: the top voltage plus the back-EMF at the speed bound, over its
     resistance; a forward run applies no current limit, so a start at a fixed voltage may
     exceed ``current_max_A`` many times)."""
     train = model.train
     v_top = max(v for _, v in model.route.speed_limits_mps)
-    speed_max = _DIVERGED_SPEED_FACTOR * v_top
     volt = max(abs(train.voltage_min_V), abs(train.voltage_max_V))
+    no_load = max(
+        (
+            volt * 0.5 * m.wheel_diameter_m / (m.back_emf_V_per_rad_per_s * m.gear_ratio)
+            for m in train.motors
+            if m.back_emf_V_per_rad_per_s > 0
+        ),
+        default=0.0,
+    )
+    speed_max = _DIVERGED_SPEED_FACTOR * max(v_top, no_load)
     current = max(
         (
             (volt + m.back_emf_V_per_rad_per_s * m.gear_ratio * speed_max / (0.5 * m.wheel_diameter_m))
