@@ -243,8 +243,11 @@ def _run(
     xs, ts = [x.reshape(-1, 1)], [np.array([0.0])]
     t_start = 0.0
     # The first chunk is a 32nd of the others: a run that diverges from the start (a loop
-    # past its critical gain, unclipped) is stopped after it.
+    # past its critical gain, unclipped) is stopped after it. The second ends where the
+    # first would have ended, so the chunks (where CVODES restarts) lie where they would
+    # without the check.
     n_chunk = max(1, -(-n_full // 32))
+    n_next = n_full - n_chunk if n_full > n_chunk else n_full
     while True:
         grid = settings.dt_s * np.arange(1, n_chunk + 1)
         if n_chunk not in integrators:
@@ -287,7 +290,7 @@ def _run(
             )
         x = xf[:, -1]
         t_start += grid[-1]
-        n_chunk = n_full
+        n_chunk, n_next = n_next, n_full
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
     u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
