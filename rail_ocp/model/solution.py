@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from rail_ocp.model.numeric import call_along
 from rail_ocp.model.train_model import TrainModel
 
 __all__ = ["SectionSteady", "Solution"]
@@ -66,8 +67,15 @@ class Solution:
 
     @cached_property
     def outputs(self) -> dict[str, np.ndarray]:
-        """Every output of the model along the trajectory."""
-        return self.model.evaluate_outputs(self.states, self.voltage_V, self.p, self.brake_N)
+        """Every output of the model along the trajectory (each with one column per sample).
+
+        The values of :meth:`TrainModel.evaluate_outputs`, computed without CasADi's ``DM``
+        conversions (:func:`rail_ocp.model.numeric.call_along`)."""
+        n = self.time_s.size
+        brake = np.zeros(n) if self.brake_N is None else np.asarray(self.brake_N, dtype=float)
+        along = [self.states, np.asarray(self.voltage_V, dtype=float).reshape(1, -1), brake.reshape(1, -1)]
+        values = call_along(self.model.outputs, along, [self.p])
+        return {name: np.atleast_2d(v) for name, v in zip(self.model.output_names, values, strict=True)}
 
     @property
     def ref(self) -> int:

@@ -19,6 +19,7 @@ import numpy as np
 
 from rail_ocp.errors import RailOcpError, SettingsError
 from rail_ocp.io.progress import report as report_progress
+from rail_ocp.model.numeric import call, call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -240,15 +241,17 @@ def _run(
                 + (" (it stalled: the traction cannot hold it there)" if abs(v_now) <= 0.01 else "")
             )
         try:
-            xf = np.array(integ(x0=x, p=np.concatenate([p, extra_values, [t_start]]))["xf"])
+            xf = _integrate(integ, x, np.concatenate([p, extra_values, [t_start]]))
         except RuntimeError:
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
-        pos = np.array(finish_pos(xf)).ravel()
+        pos = call_along(finish_pos, [xf])[0]
         report_progress(min(float(pos[-1]), finish), finish, "simulation", "m of route")
         crossed = _crossing(
-            np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
+            np.concatenate([[t_start], t_start + grid]),
+            np.concatenate([call(finish_pos, [x])[0][0], pos]),
+            finish,
         )
         if crossed is not None:
             k, finish_time = crossed  # k counts the chunk's start sample
@@ -263,9 +266,14 @@ def _run(
         t_start += grid[-1]
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
-    u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
-    u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
+    u_fun = ca.Function("u", [model.x, t, extra], [voltage, brake])
+    u_all, b_all = call_along(u_fun, [x_all, t_all], [extra_values])
     return t_all, x_all, u_all, b_all, float(finish_time)
+
+
+def _integrate(integ: ca.Function, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The states on the integrator's output grid (nx by its length), from ``x0``."""
+    return call(integ, {integ.index_in("x0"): x0, integ.index_in("p"): p})[integ.index_out("xf")]
 
 
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
@@ -307,7 +315,7 @@ def _in_pieces(
     blocks, xk, t_k = [], x, t_start
     for _ in range(int(np.ceil(n_chunk / n_sub))):
         try:
-            xb = np.array(sub(x0=xk, p=np.concatenate([p, extra_values, [t_k]]))["xf"])
+            xb = _integrate(sub, xk, np.concatenate([p, extra_values, [t_k]]))
         except RuntimeError as exc:
             lines = str(exc).splitlines()
             detail = next((ln for ln in lines if "CV_" in ln or "At t" in ln), lines[-1])
@@ -424,7 +432,7 @@ def simulate_feedback(
         x_all,
         u_all,
         p,
-        reference.speed_along(t_all, _positions(model, x_all, model.train.front_index)),
+        _reference_along(model, reference, t_all, x_all),
         t_fin,
         {
             "gain_V_per_mps": feedback.gain_V_per_mps,
@@ -435,10 +443,20 @@ def simulate_feedback(
     )
 
 
+def _reference_along(
+    model: TrainModel, reference: Reference, t_s: np.ndarray, x_all: np.ndarray
+) -> np.ndarray:
+    """The reference speed along a trajectory (:meth:`Reference.speed_along`, in one call)."""
+    t = ca.SX.sym("t")
+    front = model.body_positions_expr(model.x)[model.train.front_index]
+    fun = ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
+    return call_along(fun, [x_all, t_s])[0]
+
+
 def _positions(model: TrainModel, x_all: np.ndarray, body: int) -> np.ndarray:
     """Chainage of one body along a trajectory."""
     fun = ca.Function("body_position", [model.x], [model.body_positions_expr(model.x)[body]])
-    return np.array(fun.map(x_all.shape[1])(x_all)).ravel()
+    return call_along(fun, [x_all])[0]
 
 
 def _crossing(t_s: np.ndarray, pos_m: np.ndarray, finish_m: float) -> tuple[int, float] | None:
@@ -509,7 +527,7 @@ def simulate_voltage_history(
                 grid = (h / n_sub) * np.arange(1, n_sub + 1)
                 integrators[h] = (ca.integrator("history", "cvodes", dae, 0.0, grid, opts), grid)
             integ, grid = integrators[h]
-            xf = np.array(integ(x0=xk, p=np.concatenate([p, [u_int[k], b_int[k]]]))["xf"])
+            xf = _integrate(integ, xk, np.concatenate([p, [u_int[k], b_int[k]]]))
             blocks.append(xf)
             times.append(time_s[k] + grid)
             subs.append(len(grid))
