@@ -123,7 +123,7 @@ CompileOpt = Annotated[
         "--compile/--no-compile",
         help=_h(
             "Integrate the model as compiled C code (cached on disk; needs a C compiler, CC); "
-            "--compile waits for the compiler. Default: on real lines, from the cache, the first "
+            "--compile waits for the compiler. Default: from the cache, the first "
             "run compiling in the background (RAIL_OCP_COMPILE=wait|off changes that)."
         ),
     ),

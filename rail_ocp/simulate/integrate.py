@@ -79,14 +79,16 @@ class IntegratorSettings:
         Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_for_cvodes_compiled`, built
         once per model and cached on disk; the same values to rounding). ``True``: always,
         waiting for the compiler if the library is not in the cache, and an error if it
-        cannot be compiled; ``False``: never. ``None``: where the model reads profile
-        tables (real lines), as ``$RAIL_OCP_COMPILE`` says: ``background`` (the default)
+        cannot be compiled; ``False``: never. ``None``: on every route, as
+        ``$RAIL_OCP_COMPILE`` says: ``background`` (the default)
         uses the library if it is in the cache and otherwise compiles it in a detached
         process for later runs while this one interprets the model; ``wait`` compiles it
         first; ``off`` never. Without a C compiler, or if it fails, the interpreted model.
         On CH_StGallen_Wil with 40 wagons the feedback IS takes 1.1 s instead of 1.7 s
         (right-hand side 12-20 instead of 45-50 us, Jacobian 38-67 instead of 135 us);
-        compiling takes 5-7 s.
+        compiling takes 5-7 s. On the G-scale test route (42 states, no tables) CVODES's
+        part of the feedback IS takes a third of the time interpreted (4.5 instead of 27 us
+        per right-hand side with the control law around it); compiling takes 2-6 s.
     """
 
     dt_s: float | None = None
@@ -277,13 +279,14 @@ def _integrate(integ: ca.Function, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
-    """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_for_cvodes`
-    (which is :attr:`TrainModel.ode_with_brake` itself on a route without tables)."""
+    """The right-hand side CVODES gets: compiled (on every route, by default), or
+    :attr:`TrainModel.ode_for_cvodes` (which is :attr:`TrainModel.ode_with_brake` itself on
+    a route without tables) while the library is not built yet or cannot be."""
     mode = os.environ.get("RAIL_OCP_COMPILE", "background")
     if mode not in ("background", "wait", "off"):
         raise SettingsError(f"RAIL_OCP_COMPILE must be 'background', 'wait' or 'off', got {mode!r}")
     if settings.compile is None:
-        if mode == "off" or model.ode_for_cvodes is model.ode_with_brake:
+        if mode == "off":
             return model.ode_for_cvodes
         return model.ode_for_cvodes_compiled.get(background=mode == "background") or model.ode_for_cvodes
     if not settings.compile:
