@@ -96,18 +96,40 @@ def call_along(
     cols = [np.atleast_2d(np.asarray(a, dtype=float)) for a in along]
     n = cols[0].shape[1]
     # Building fun.map(n) costs about 2.5 us per sample (50 ms for 6,000), so the samples
-    # go through a map of BLOCK in turn, the last block padded with its last sample. A map
-    # takes every input once per sample: the shared ones are repeated.
+    # go through one map of BLOCK in turn, with one buffer. CasADi's data of a block are
+    # the samples' data one after the other: each input and output is held as a C array
+    # with a row per sample, whose blocks of rows are what CasADi reads and writes. The
+    # last block is padded with the last sample; the shared inputs are repeated per sample.
     block = min(n, BLOCK)
-    mapped = fun.map(block)
-    repeated = [np.tile(np.asarray(s, dtype=float).ravel(order="F"), block) for s in shared]
-    parts: list[list[np.ndarray]] = []
-    for start in range(0, n, block):
-        chunk = [c[:, start : start + block] for c in cols]
-        short = block - chunk[0].shape[1]
-        if short:
-            chunk = [np.hstack([c, np.repeat(c[:, -1:], short, axis=1)]) for c in chunk]
-        res = call(mapped, [*chunk, *repeated])
-        parts.append([r[:, : r.shape[1] - short * fun.size2_out(k)] for k, r in enumerate(res)])
-    out = [np.hstack([p[k] for p in parts]) for k in range(fun.n_out())]
-    return [r.ravel() if fun.size1_out(k) == 1 and fun.size2_out(k) == 1 else r for k, r in enumerate(out)]
+    n_pad = -(-n // block) * block
+    inputs = []
+    for c in cols:
+        rows = np.empty((n_pad, c.shape[0]))
+        rows[:n] = c.T
+        rows[n:] = c[:, -1]
+        inputs.append(rows)
+    repeated = [np.tile(np.asarray(v, dtype=float).ravel(order="F"), (block, 1)) for v in shared]
+    outputs = [np.empty((n_pad, fun.sparsity_out(k).nnz())) for k in range(fun.n_out())]
+    buffer, trigger = fun.map(block).buffer()
+    for i, rows in enumerate(repeated, start=len(inputs)):
+        buffer.set_arg(i, memoryview(rows))
+    for start in range(0, n_pad, block):
+        for i, rows in enumerate(inputs):
+            buffer.set_arg(i, memoryview(rows[start : start + block]))
+        for k, rows in enumerate(outputs):
+            buffer.set_res(k, memoryview(rows[start : start + block]))
+        trigger()
+    return [_per_sample(fun.sparsity_out(k), rows[:n]) for k, rows in enumerate(outputs)]
+
+
+def _per_sample(sp: ca.Sparsity, rows: np.ndarray) -> np.ndarray:
+    """One output of :func:`call_along` (a row of nonzeros per sample) as a 1-D array for a
+    scalar, else the samples' dense matrices side by side (``fun.map``'s layout)."""
+    n, (size1, size2) = rows.shape[0], sp.size()
+    if not sp.is_dense():
+        full = np.zeros((n, size1 * size2))
+        full[:, np.array(sp.find(), dtype=int)] = rows
+        rows = full
+    if size1 * size2 == 1:
+        return rows[:, 0].copy()
+    return rows.reshape(n, size2, size1).transpose(2, 0, 1).reshape(size1, n * size2)
