@@ -20,6 +20,7 @@ import numpy as np
 from rail_ocp.errors import RailOcpError, SettingsError
 from rail_ocp.interrupt import interruptible
 from rail_ocp.io.progress import report as report_progress
+from rail_ocp.model.numeric import call, call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
@@ -67,8 +68,14 @@ class IntegratorSettings:
         The integration runs in chunks of this length, so it can stop at the finish;
         ``None`` takes 2000 output intervals, at least 20 s.
     rtol, atol
-        CVODES tolerances. ``rtol``: ``None`` takes 1e-7 on routes shorter than 1 km and
-        1e-5 on full-scale lines. ``atol`` must resolve spring deflections: ``None`` takes
+        CVODES tolerances. ``rtol``: ``None`` takes 1e-6 on routes shorter than 1 km and
+        1e-5 on full-scale lines. On the test route (feedback IS, K = 500,
+        ``bench/bench_feedback_speed.py``) the sections' steady speeds and voltages are
+        within 1.31e-7 m/s and 6.53e-5 V of the closed forms at every ``rtol`` from 1e-10
+        to 1e-5 (the rest of the transient, not the integrator); 1e-6 takes 6,343 steps
+        instead of 7,379 for 1e-7, and keeps the yaw within 1.8e-4 rad of a run at
+        ``rtol`` 1e-10 (1e-5: 2.1e-3 rad, and the train no longer turns a quarter circle
+        to 1e-3 rad), the speed within 1e-7 m/s and the voltage within 5e-5 V. ``atol`` must resolve spring deflections: ``None`` takes
         a fraction of the deflection of the softest link under 1 % of the train's weight,
         1e-6 of it on the G-scale test route (2e-10 m) and 1e-4 on full-scale lines (5e-6 m
         for a freight train of 40 wagons, a coupler force of about 35 N). On
@@ -91,14 +98,16 @@ class IntegratorSettings:
         Hand CVODES the model as compiled C code (:attr:`TrainModel.ode_for_cvodes_compiled`, built
         once per model and cached on disk; the same values to rounding). ``True``: always,
         waiting for the compiler if the library is not in the cache, and an error if it
-        cannot be compiled; ``False``: never. ``None``: where the model reads profile
-        tables (real lines), as ``$RAIL_OCP_COMPILE`` says: ``background`` (the default)
+        cannot be compiled; ``False``: never. ``None``: on every route, as
+        ``$RAIL_OCP_COMPILE`` says: ``background`` (the default)
         uses the library if it is in the cache and otherwise compiles it in a detached
         process for later runs while this one interprets the model; ``wait`` compiles it
         first; ``off`` never. Without a C compiler, or if it fails, the interpreted model.
         On CH_StGallen_Wil with 40 wagons the feedback IS takes 1.1 s instead of 1.7 s
         (right-hand side 12-20 instead of 45-50 us, Jacobian 38-67 instead of 135 us);
-        compiling takes 5-7 s.
+        compiling takes 5-7 s. On the G-scale test route (42 states, no tables) CVODES's
+        part of the feedback IS takes a third of the time interpreted (4.5 instead of 27 us
+        per right-hand side with the control law around it); compiling takes 2-6 s.
     """
 
     dt_s: float | None = None
@@ -158,7 +167,7 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
     if atol is None:
         deflection = softest_link_deflection_m(model)
         atol = (1e-4 if full else 1e-6) * deflection if deflection is not None else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full else 1e-7)
+    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full else 1e-6)
     method = settings.method if settings.method is not None else ("adams" if full else "bdf")
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
@@ -263,16 +272,18 @@ def _run(
             )
         try:
             with interruptible():
-                xf = np.array(integ(x0=x, p=np.concatenate([p, extra_values, [t_start]]))["xf"])
+                xf = _integrate(integ, x, np.concatenate([p, extra_values, [t_start]]))
         except RuntimeError:
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
             xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
         _check_physical(model, xf, t_start + grid)
-        pos = np.array(finish_pos(xf)).ravel()
+        pos = call_along(finish_pos, [xf])[0]
         report_progress(min(float(pos[-1]), finish), finish, "simulation", "m of route")
         crossed = _crossing(
-            np.concatenate([[t_start], t_start + grid]), np.concatenate([[float(finish_pos(x))], pos]), finish
+            np.concatenate([[t_start], t_start + grid]),
+            np.concatenate([call(finish_pos, [x])[0][0], pos]),
+            finish,
         )
         if crossed is not None:
             k, finish_time = crossed  # k counts the chunk's start sample
@@ -293,10 +304,15 @@ def _run(
         n_chunk, n_next = n_next, n_full
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
-    u_fun = ca.Function("u", [model.x, extra, t], [voltage, brake]).map(x_all.shape[1])
-    u_all, b_all = (np.array(a).ravel() for a in u_fun(x_all, extra_values, t_all.reshape(1, -1)))
+    u_fun = ca.Function("u", [model.x, t, extra], [voltage, brake])
+    u_all, b_all = call_along(u_fun, [x_all, t_all], [extra_values])
     _check_physical(model, x_all, t_all, u_all)
     return t_all, x_all, u_all, b_all, float(finish_time)
+
+
+def _integrate(integ: ca.Function, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The states on the integrator's output grid (nx by its length), from ``x0``."""
+    return call(integ, {integ.index_in("x0"): x0, integ.index_in("p"): p})[integ.index_out("xf")]
 
 
 def _stall_cause(model: TrainModel, position_m: float, voltage_V: float) -> str:
@@ -382,13 +398,14 @@ def _check_physical(
 
 
 def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Function:
-    """The right-hand side CVODES gets: compiled, or :attr:`TrainModel.ode_for_cvodes`
-    (which is :attr:`TrainModel.ode_with_brake` itself on a route without tables)."""
+    """The right-hand side CVODES gets: compiled (on every route, by default), or
+    :attr:`TrainModel.ode_for_cvodes` (which is :attr:`TrainModel.ode_with_brake` itself on
+    a route without tables) while the library is not built yet or cannot be."""
     mode = os.environ.get("RAIL_OCP_COMPILE", "background")
     if mode not in ("background", "wait", "off"):
         raise SettingsError(f"RAIL_OCP_COMPILE must be 'background', 'wait' or 'off', got {mode!r}")
     if settings.compile is None:
-        if mode == "off" or model.ode_for_cvodes is model.ode_with_brake:
+        if mode == "off":
             return model.ode_for_cvodes
         return model.ode_for_cvodes_compiled.get(background=mode == "background") or model.ode_for_cvodes
     if not settings.compile:
@@ -421,7 +438,7 @@ def _in_pieces(
     for _ in range(int(np.ceil(n_chunk / n_sub))):
         try:
             with interruptible():
-                xb = np.array(sub(x0=xk, p=np.concatenate([p, extra_values, [t_k]]))["xf"])
+                xb = _integrate(sub, xk, np.concatenate([p, extra_values, [t_k]]))
         except RuntimeError as exc:
             lines = str(exc).splitlines()
             detail = next((ln for ln in lines if "CV_" in ln or "At t" in ln), lines[-1])
@@ -541,7 +558,7 @@ def simulate_feedback(
         x_all,
         u_all,
         p,
-        reference.speed_along(t_all, _positions(model, x_all, model.train.front_index)),
+        _reference_along(model, reference, t_all, x_all),
         t_fin,
         {
             "gain_V_per_mps": feedback.gain_V_per_mps,
@@ -573,10 +590,20 @@ def _loop_verdict(model: TrainModel, feedback: FeedbackSettings, reference: Refe
     return f"K = {gain:g} V/(m/s) is below the critical gain {k_crit:.0f} V/(m/s) on {section}{clip}"
 
 
+def _reference_along(
+    model: TrainModel, reference: Reference, t_s: np.ndarray, x_all: np.ndarray
+) -> np.ndarray:
+    """The reference speed along a trajectory (:meth:`Reference.speed_along`, in one call)."""
+    t = ca.SX.sym("t")
+    front = model.body_positions_expr(model.x)[model.train.front_index]
+    fun = ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
+    return call_along(fun, [x_all, t_s])[0]
+
+
 def _positions(model: TrainModel, x_all: np.ndarray, body: int) -> np.ndarray:
     """Chainage of one body along a trajectory."""
     fun = ca.Function("body_position", [model.x], [model.body_positions_expr(model.x)[body]])
-    return np.array(fun.map(x_all.shape[1])(x_all)).ravel()
+    return call_along(fun, [x_all])[0]
 
 
 def _crossing(t_s: np.ndarray, pos_m: np.ndarray, finish_m: float) -> tuple[int, float] | None:
@@ -648,7 +675,7 @@ def simulate_voltage_history(
                 integrators[h] = (ca.integrator("history", "cvodes", dae, 0.0, grid, opts), grid)
             integ, grid = integrators[h]
             with interruptible():
-                xf = np.array(integ(x0=xk, p=np.concatenate([p, [u_int[k], b_int[k]]]))["xf"])
+                xf = _integrate(integ, xk, np.concatenate([p, [u_int[k], b_int[k]]]))
             blocks.append(xf)
             times.append(time_s[k] + grid)
             subs.append(len(grid))
