@@ -497,8 +497,8 @@ def test_iteration_cap_raises_with_ipopt_status(model, feedback_sol):
         (lambda: CollocationSettings(degree=10), ["degree", "10"]),
         (lambda: CollocationSettings(voltage_profile="nonsense"), ["nonsense"]),
         (lambda: CollocationSettings(regularisation=-1.0), ["regularisation", "-1"]),
-        (lambda: IpoptSettings(tol=0.0), ["tolerance", "0"]),
-        (lambda: IpoptSettings(max_iter=0), ["iteration", "0"]),
+        (lambda: IpoptSettings(tol=0.0), ["IpoptSettings.tol", "0"]),
+        (lambda: IpoptSettings(max_iter=0), ["IpoptSettings.max_iter", "0"]),
         (lambda: IpoptSettings(mu_strategy="fast"), ["mu_strategy", "fast"]),
     ],
 )

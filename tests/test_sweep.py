@@ -105,7 +105,10 @@ def test_failing_scenario_recorded_and_the_others_finish(swept):
     out, _, frame = swept
     failed = frame[frame["status"] == "failed"]
     assert list(failed["gain"]) == [-5.0, -5.0]
-    assert all(e == "SettingsError: gain must be a positive number, got -5.0" for e in failed["error"])
+    assert all(
+        e == "SettingsError: FeedbackSettings.gain_V_per_mps: expected a finite number > 0, got -5.0"
+        for e in failed["error"]
+    )
     assert frame.loc[frame["status"] == "ok", "error"].isna().all()
     on_disk = pd.read_parquet(out / "results" / "results.parquet")
     pd.testing.assert_frame_equal(_missing_as_none(on_disk), _missing_as_none(frame))

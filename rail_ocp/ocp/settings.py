@@ -6,12 +6,13 @@ A ``None`` in a setting is decided from the model's scale by :mod:`rail_ocp.ocp.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import field
+from typing import Annotated, Any, Literal
 
-import numpy as np
+from pydantic import Field
 
-from rail_ocp.errors import RailOcpError, SettingsError
+from rail_ocp.errors import RailOcpError
+from rail_ocp.settings_validation import NonNegativeFloat, PositiveFloat, PositiveInt, settings_dataclass
 
 __all__ = ["CollocationSettings", "InverseError", "IpoptSettings", "ipopt_options"]
 
@@ -20,7 +21,7 @@ class InverseError(RailOcpError):
     """Ipopt failed or did not converge."""
 
 
-@dataclass(frozen=True)
+@settings_dataclass
 class CollocationSettings:
     """Transcription of the inverse problem.
 
@@ -79,44 +80,25 @@ class CollocationSettings:
         it saves.
     """
 
-    interval_s: float | None = None
-    degree: int | None = None
-    voltage_profile: str = "piecewise_constant"
-    regularisation: float = 1e-4
-    brake_weight: float = 1e-3
-    window_s: float | str | None = "auto"
-    overlap_s: float | None = None
-    horizon_margin_s: float = 0.5
-    horizon_margin_fraction: float | None = None
+    interval_s: PositiveFloat | None = None
+    degree: Annotated[int, Field(ge=1, le=9)] | None = None
+    voltage_profile: Literal["piecewise_constant", "continuous"] = "piecewise_constant"
+    regularisation: NonNegativeFloat = 1e-4
+    brake_weight: NonNegativeFloat = 1e-3
+    window_s: PositiveFloat | Literal["auto"] | None = "auto"
+    overlap_s: NonNegativeFloat | None = None
+    horizon_margin_s: NonNegativeFloat = 0.5
+    horizon_margin_fraction: NonNegativeFloat | None = None
     parallel: bool | None = None
 
-    def __post_init__(self) -> None:
-        if self.interval_s is not None and not (self.interval_s > 0 and np.isfinite(self.interval_s)):
-            raise SettingsError(
-                f"collocation interval must be a positive number of seconds, got {self.interval_s}"
-            )
-        if self.degree is not None and not 1 <= self.degree <= 9:
-            raise SettingsError(f"collocation degree must lie in 1..9, got {self.degree}")
-        if self.voltage_profile not in ("piecewise_constant", "continuous"):
-            raise SettingsError(
-                f"voltage profile must be 'piecewise_constant' or 'continuous', got {self.voltage_profile!r}"
-            )
-        if self.window_s not in (None, "auto") and not (
-            isinstance(self.window_s, int | float) and self.window_s > 0 and np.isfinite(self.window_s)
-        ):
-            raise SettingsError(f"window must be a positive length of time, got {self.window_s}")
-        if self.overlap_s is not None and not (self.overlap_s >= 0 and np.isfinite(self.overlap_s)):
-            raise SettingsError(f"window overlap must be >= 0, got {self.overlap_s}")
-        if not (self.regularisation >= 0 and np.isfinite(self.regularisation)):
-            raise SettingsError(f"regularisation must be a number >= 0, got {self.regularisation}")
-        if not (self.brake_weight >= 0 and np.isfinite(self.brake_weight)):
-            raise SettingsError(f"brake weight must be a number >= 0, got {self.brake_weight}")
+
+LinearSolver = Literal[
+    "mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp"
+]
+"""Ipopt's linear solvers (CasADi's wheels ship mumps)."""
 
 
-_LINEAR_SOLVERS = ("mumps", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "spral", "wsmp")
-
-
-@dataclass(frozen=True)
+@settings_dataclass
 class IpoptSettings:
     """Options passed to Ipopt.
 
@@ -172,37 +154,16 @@ class IpoptSettings:
         Any further Ipopt options, by name.
     """
 
-    linear_solver: str = "mumps"
-    tol: float | None = None
-    max_iter: int | None = None
-    mumps_scaling: int | None = 8
-    mumps_pivot_order: int = 0
-    mu_init: float | None = None
+    linear_solver: LinearSolver = "mumps"
+    tol: PositiveFloat | None = None
+    max_iter: PositiveInt | None = None
+    mumps_scaling: Annotated[int, Field(ge=-2, le=77)] | None = 8
+    mumps_pivot_order: Annotated[int, Field(ge=0, le=7)] = 0
+    mu_init: PositiveFloat | None = None
     warm_start_init_point: bool | None = None
-    mu_strategy: str = "monotone"
-    acceptable_tol: float | None = None
+    mu_strategy: Literal["monotone", "adaptive"] = "monotone"
+    acceptable_tol: PositiveFloat | None = None
     options: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.tol is not None and not (self.tol > 0 and np.isfinite(self.tol)):
-            raise SettingsError(f"Ipopt tolerance must be a positive number, got {self.tol}")
-        if self.linear_solver not in _LINEAR_SOLVERS:
-            raise SettingsError(
-                f"unknown Ipopt linear solver {self.linear_solver!r}; Ipopt knows {', '.join(_LINEAR_SOLVERS)} "
-                "(CasADi's wheels ship mumps)"
-            )
-        if self.max_iter is not None and self.max_iter < 1:
-            raise SettingsError(f"Ipopt iteration cap must be >= 1, got {self.max_iter}")
-        if self.mu_strategy not in ("monotone", "adaptive"):
-            raise SettingsError(
-                f"Ipopt's mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}"
-            )
-        if self.acceptable_tol is not None and not (
-            self.acceptable_tol > 0 and np.isfinite(self.acceptable_tol)
-        ):
-            raise SettingsError(f"Ipopt's acceptable tolerance must be positive, got {self.acceptable_tol}")
-        if self.mu_init is not None and not (self.mu_init > 0 and np.isfinite(self.mu_init)):
-            raise SettingsError(f"Ipopt's initial barrier parameter must be positive, got {self.mu_init}")
 
 
 def ipopt_options(ipopt: IpoptSettings) -> dict[str, Any]:

@@ -2,21 +2,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
+from typing import Literal, get_args
 
 import casadi as ca
 import numpy as np
 
 from rail_ocp.errors import SettingsError
 from rail_ocp.scenario import Route
+from rail_ocp.settings_validation import NonNegativeFloat, PositiveFloat, UnitInterval, settings_dataclass
 
 __all__ = ["PROFILES", "Reference", "ReferenceSettings"]
 
 _END_CELLS = 4
-PROFILES = ("auto", "exponential", "step", "ramp", "speed_limits")
+Profile = Literal["auto", "exponential", "step", "ramp", "speed_limits"]
+PROFILES: tuple[str, ...] = get_args(Profile)
 
 
-@dataclass(frozen=True)
+@settings_dataclass
 class ReferenceSettings:
     """How the reference the train must follow is shaped.
 
@@ -50,33 +53,15 @@ class ReferenceSettings:
         Weight of the position error in ``"distance"`` tracking.
     """
 
-    profile: str = "auto"
-    sigma_per_s: float = 8.0
-    desired_speed_mps: float | None = None
-    limit_fraction: float = 0.9
-    acceleration_mps2: float = 0.1
-    tracking: str = "speed"
-    position_gain_per_s: float = 1.0
-    braking_mps2: float = 0.4
-    line_acceleration_mps2: float = 0.3
-
-    def __post_init__(self) -> None:
-        if self.profile not in PROFILES:
-            raise SettingsError(
-                f"reference profile must be one of {', '.join(PROFILES)}, got {self.profile!r}"
-            )
-        if self.tracking not in ("speed", "distance"):
-            raise SettingsError(f"reference tracking must be 'speed' or 'distance', got {self.tracking!r}")
-        if self.sigma_per_s <= 0:
-            raise SettingsError(f"sigma must be positive, got {self.sigma_per_s}")
-        if self.desired_speed_mps is not None and self.desired_speed_mps <= 0:
-            raise SettingsError(f"desired speed must be positive, got {self.desired_speed_mps}")
-        if not 0 < self.limit_fraction <= 1:
-            raise SettingsError(f"limit fraction must lie in (0, 1], got {self.limit_fraction}")
-        for name in ("acceleration_mps2", "line_acceleration_mps2", "braking_mps2"):
-            value = getattr(self, name)
-            if not (value > 0 and np.isfinite(value)):
-                raise SettingsError(f"{name} must be a positive number, got {value}")
+    profile: Profile = "auto"
+    sigma_per_s: PositiveFloat = 8.0
+    desired_speed_mps: PositiveFloat | None = None
+    limit_fraction: UnitInterval = 0.9
+    acceleration_mps2: PositiveFloat = 0.1
+    tracking: Literal["speed", "distance"] = "speed"
+    position_gain_per_s: NonNegativeFloat = 1.0
+    braking_mps2: PositiveFloat = 0.4
+    line_acceleration_mps2: PositiveFloat = 0.3
 
 
 class Reference:

@@ -104,7 +104,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -112,6 +111,7 @@ import numpy as np
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.geometry import RouteGeometry
 from rail_ocp.scenario import Route
+from rail_ocp.settings_validation import NonNegativeFloat, PositiveFloat, UnitInterval, settings_dataclass
 
 __all__ = ["SpeedProfile", "SpeedProfileSettings", "window_min_limit"]
 
@@ -122,16 +122,7 @@ _GRID_MIN_M, _GRID_MAX_M = 0.01, 10.0  # ... clipped to [1 cm, 10 m]
 _MAX_NODES = 5_000_000
 
 
-def _check_number(name: str, value: float, *, positive: bool = False, nonnegative: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise SettingsError(f"speed profile: {name} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise SettingsError(f"speed profile: {name} must be positive, got {value!r}")
-    if nonnegative and value < 0:
-        raise SettingsError(f"speed profile: {name} must be >= 0, got {value!r}")
-
-
-@dataclass(frozen=True)
+@settings_dataclass
 class SpeedProfileSettings:
     """How the distance-based reference speed is shaped.
 
@@ -177,44 +168,18 @@ class SpeedProfileSettings:
         Gravitational acceleration ``g`` (:attr:`rail_ocp.scenario.Train.gravity_mps2`).
     """
 
-    limit_fraction: float = 0.9
-    acceleration_mps2: float = 0.3
-    braking_mps2: float = 0.4
-    final_speed_mps: float = 0.0
-    margin_m: float = 0.0
-    grid_m: float | None = None
-    train_length_m: float = 0.0
-    creep_speed_mps: float = 0.1
-    brake_deceleration_mps2: float | None = None
-    brake_fraction: float = 0.8
-    min_braking_mps2: float = 0.05
-    gravity_mps2: float = 9.81
-
-    def __post_init__(self) -> None:
-        _check_number("limit_fraction", self.limit_fraction)
-        if not 0.0 < self.limit_fraction <= 1.0:
-            raise SettingsError(
-                f"speed profile: limit_fraction must lie in (0, 1] (a fraction of the speed limit), "
-                f"got {self.limit_fraction!r}"
-            )
-        _check_number("acceleration_mps2", self.acceleration_mps2, positive=True)
-        _check_number("braking_mps2", self.braking_mps2, positive=True)
-        _check_number("final_speed_mps", self.final_speed_mps, nonnegative=True)
-        _check_number("margin_m", self.margin_m, nonnegative=True)
-        if self.grid_m is not None:
-            _check_number("grid_m", self.grid_m, positive=True)
-        _check_number("train_length_m", self.train_length_m, nonnegative=True)
-        _check_number("creep_speed_mps", self.creep_speed_mps, nonnegative=True)
-        if self.brake_deceleration_mps2 is not None:
-            _check_number("brake_deceleration_mps2", self.brake_deceleration_mps2, positive=True)
-        _check_number("brake_fraction", self.brake_fraction, positive=True)
-        if self.brake_fraction > 1.0:
-            raise SettingsError(
-                f"speed profile: brake_fraction must lie in (0, 1] (a share of the brakes), "
-                f"got {self.brake_fraction!r}"
-            )
-        _check_number("min_braking_mps2", self.min_braking_mps2, positive=True)
-        _check_number("gravity_mps2", self.gravity_mps2, positive=True)
+    limit_fraction: UnitInterval = 0.9
+    acceleration_mps2: PositiveFloat = 0.3
+    braking_mps2: PositiveFloat = 0.4
+    final_speed_mps: NonNegativeFloat = 0.0
+    margin_m: NonNegativeFloat = 0.0
+    grid_m: PositiveFloat | None = None
+    train_length_m: NonNegativeFloat = 0.0
+    creep_speed_mps: NonNegativeFloat = 0.1
+    brake_deceleration_mps2: PositiveFloat | None = None
+    brake_fraction: UnitInterval = 0.8
+    min_braking_mps2: PositiveFloat = 0.05
+    gravity_mps2: PositiveFloat = 9.81
 
     def grid_for(self, distance_m: float) -> float:
         """Largest grid spacing used over a distance ``distance_m`` from start to finish."""

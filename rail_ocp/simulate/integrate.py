@@ -12,7 +12,8 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
+from typing import Literal
 
 import casadi as ca
 import numpy as np
@@ -23,6 +24,7 @@ from rail_ocp.io.progress import report as report_progress
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.reference.profiles import Reference, ReferenceSettings
+from rail_ocp.settings_validation import PositiveFloat, settings_dataclass
 
 __all__ = [
     "DivergedError",
@@ -52,7 +54,7 @@ _DIVERGED_BACKWARD_FACTOR = 1.0  # of it, backwards
 _DIVERGED_ELECTRIC_FACTOR = 10.0  # of the voltage limits, and of the largest motor current
 
 
-@dataclass(frozen=True)
+@settings_dataclass
 class IntegratorSettings:
     """CVODES settings and the output grid.
 
@@ -101,24 +103,16 @@ class IntegratorSettings:
         compiling takes 5-7 s.
     """
 
-    dt_s: float | None = None
-    t_max_s: float = 7200.0
-    chunk_s: float | None = None
-    rtol: float | None = None
-    atol: float | None = None
-    method: str | None = None
+    dt_s: PositiveFloat | None = None
+    t_max_s: PositiveFloat = 7200.0
+    chunk_s: PositiveFloat | None = None
+    rtol: PositiveFloat | None = None
+    atol: PositiveFloat | None = None
+    method: Literal["bdf", "adams"] | None = None
     compile: bool | None = None
 
-    def __post_init__(self) -> None:
-        if self.dt_s is not None and self.dt_s <= 0:
-            raise SettingsError(f"output interval must be positive, got {self.dt_s}")
-        if self.t_max_s <= 0:
-            raise SettingsError(f"t_max must be positive, got {self.t_max_s}")
-        if self.method not in (None, "bdf", "adams"):
-            raise SettingsError(f"integration method must be 'bdf' or 'adams', got {self.method!r}")
 
-
-@dataclass(frozen=True)
+@settings_dataclass
 class FeedbackSettings:
     """Settings of the feedback inverse simulation, Eq. (17).
 
@@ -132,13 +126,9 @@ class FeedbackSettings:
         The reference to follow (Eq. 18 by default).
     """
 
-    gain_V_per_mps: float = 500.0
+    gain_V_per_mps: PositiveFloat = 500.0
     clip: bool = True
     reference: ReferenceSettings = field(default_factory=ReferenceSettings)
-
-    def __post_init__(self) -> None:
-        if not (self.gain_V_per_mps > 0 and math.isfinite(self.gain_V_per_mps)):
-            raise SettingsError(f"gain must be a positive number, got {self.gain_V_per_mps}")
 
 
 def softest_link_deflection_m(model: TrainModel) -> float | None:
