@@ -622,7 +622,7 @@ def test_cli_iteration_cap_from_the_console_script(tmp_path, earlier_inverse):
     [
         (["inverse", "--interval", "0"], ["interval", "0"]),
         (["inverse", "--degree", "0"], ["degree", "0"]),
-        (["inverse", "--voltage-profile", "nonsense"], ["voltage profile", "nonsense"]),
+        (["inverse", "--voltage-profile", "nonsense"], ["voltage_profile", "nonsense"]),
         (["compare", "--interval", "-1"], ["interval", "-1"]),
         (["sweep-gain", "--gains", "0,100"], ["--gains", "0,100"]),
         (["sweep-gain", "--gains", "100,abc"], ["--gains", "100,abc"]),
