@@ -516,7 +516,7 @@ def test_inverse_defaults_by_fidelity():
     mine = _auto(CollocationSettings(window_s=30.0, overlap_s=8.0), models["multibody"])
     assert (mine.window_s, mine.overlap_s) == (30.0, 8.0)
     assert _auto_ipopt(IpoptSettings(acceptable_tol=1e-3), models["multibody"]).acceptable_tol == 1e-3
-    with pytest.raises(SettingsError, match="acceptable tolerance"):
+    with pytest.raises(SettingsError, match=r"IpoptSettings\.acceptable_tol"):
         IpoptSettings(acceptable_tol=0.0)
     with pytest.raises(SettingsError, match="overlap"):
         CollocationSettings(overlap_s=-1.0)
