@@ -160,7 +160,7 @@ def sweep_gain(
 
     The exact steady voltage on each section follows in closed form from the force
     balance at the desired speed (:func:`rail_ocp.model.steady.inverse_steady`). Each gain is
-    marked stable or unstable by the linearised loop (:mod:`rail_ocp.stability`) and by
+    marked stable or unstable by the linearised loop (:mod:`rail_ocp.simulate.stability`) and by
     what the simulation did: a saturated limit cycle is reported, never averaged.
     """
     reference = reference or ReferenceSettings()

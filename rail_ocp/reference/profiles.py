@@ -29,7 +29,7 @@ class ReferenceSettings:
         ``"exponential"`` (Eq. 18), ``"step"`` (the speed restriction at once) or
         ``"ramp"`` (constant acceleration up to the desired speed): the curves of Fig. 3.
         ``"speed_limits"``: a distance-based reference at ``limit_fraction`` of the speed
-        limit, with bounded acceleration and braking curves (:mod:`rail_ocp.speed_profile`).
+        limit, with bounded acceleration and braking curves (:mod:`rail_ocp.reference.speed_limits`).
         ``"auto"`` takes ``"exponential"`` on a route with one speed limit (the paper's) and
         ``"speed_limits"`` otherwise.
     sigma_per_s

@@ -941,7 +941,7 @@ def _gain_note(rows: list[dict[str, Any]], chosen: float) -> str:
     for r in rows:
         lp = r["linear_loop"]
         if "error" in lp:
-            loop = "steady state not found (rail_ocp.stability's Newton solve failed)"
+            loop = "steady state not found (rail_ocp.simulate.stability's Newton solve failed)"
         else:
             loop = (
                 f"{'stable' if lp['stable'] else '**unstable**'}: slowest mode {lp['slowest_real_per_s']:.3f}"
