@@ -2,7 +2,7 @@
 
 The pipeline, one sub-package per stage, each importing only those before it::
 
-    errors, io (atomic files)
+    errors, settings_validation, interrupt, io (atomic files, result sets, progress)
       ->  scenario (Train, Route: TOML, TTOBench, consists)
       ->  model (geometry, TrainModel in CasADi, compiled code, steady states, Solution)
       ->  reference (Eq. (18), speed limits)
