@@ -678,6 +678,76 @@ def inverse(
         )
 
 
+TripTimeOpt = Annotated[
+    float | None, _checked("--trip-time", help="Arrive no later than this [s].", lo=0, hi=1e7, above=True)
+]
+ReserveOpt = Annotated[
+    float | None,
+    _checked(
+        "--time-reserve",
+        help="Arrive within this many percent over the minimum running time, 0-1000.",
+        lo=0,
+        hi=1000,
+    ),
+]
+
+
+@app.command()
+@_fail_cleanly
+def eco(
+    route: RouteOpt = "ttobench:00_var_speed_limit_100",
+    train: TrainOpt = "ttobench:NL_Intercity_VIRM6",
+    trip_time: TripTimeOpt = None,
+    time_reserve: ReserveOpt = None,
+    minimum_time: Annotated[
+        bool, typer.Option("--minimum-time", help=_h("Only the minimum running time."))
+    ] = False,
+    wagons: WagonsOpt = None,
+    load: LoadOpt = None,
+    fidelity: FidelityOpt = "point",
+    interval: Annotated[
+        float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
+    ] = 0.5,
+    out: OutOpt = RUN_OUT,
+    dt: DtOpt = None,
+    plot: PlotOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Energy-optimal driving under a trip time (or the minimum running time), with its round trip."""
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    _setup_logging(quiet)
+    if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
+        raise SettingsError("give exactly one of --trip-time, --time-reserve or --minimum-time")
+    with _results(out, "eco_summary.json", quiet) as rs:
+        model = _model(route, train, wagons, load, fidelity)
+        result = solve_eco(
+            model,
+            EcoSettings(interval_s=interval),
+            trip_time_s=trip_time,
+            time_reserve=None if time_reserve is None else time_reserve / 100.0,
+            minimum_time=minimum_time,
+            output=IntegratorSettings(dt_s=dt),
+        )
+        write_csv(result.frame, rs.path("eco.csv"))
+        if plot:
+            from rail_ocp.reports.plots import plot_solution
+
+            plot_solution(result.roundtrip, rs.staging, "eco")
+        rs.summary = result.summary
+    if not quiet:
+        s = result.summary
+        rt = s["roundtrip"]
+        console.print(
+            f"{s['energy_kWh']:.2f} kWh (regenerated {s['regenerated_kWh']:.2f} kWh) in {s['trip_time_s']:.1f} s; "
+            f"Ipopt {s['ipopt_status']} in {s['ipopt_iterations']} iterations, build {s['build_time_s']:.2f} s, "
+            f"solve {s['solve_time_s']:.2f} s; round trip: arrival {rt['arrival_time_difference']:+.2%}, "
+            f"energy {rt['energy_difference']:+.2%}"
+        )
+
+
 @app.command()
 @_fail_cleanly
 def compare(

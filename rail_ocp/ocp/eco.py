@@ -1,0 +1,529 @@
+"""Energy-optimal driving under a trip time, and minimum time, declared on the layer.
+
+Issue #17. Both problems are :class:`~rail_ocp.ocp.problem.TrainOcp` declarations, stop
+to stop and rest to rest, one NLP over the whole run (the arrival time couples it end to
+end), transcribed by :mod:`rail_ocp.ocp.transcription`:
+
+* **objective** (:func:`eco_problem`): the net electrical energy drawn from the supply,
+  ``integral(V i / eta_t - eta_b P_regen) dt``. ``V i`` is the motors' terminal power
+  (Eqs. 4-7: the rim power plus the copper loss), divided by the traction efficiency of
+  the rest of the drive chain; ``P_regen`` is the part of the brake's power the
+  regenerative brake takes, ``min(B v, F_reg v, P_reg)`` (a smooth minimum that never
+  exceeds it), credited at the braking efficiency; the rest of the brake force is the
+  friction brake and dissipates. Trains without ``Train.limits`` (the G-scale train) have
+  ``eta_t = 1`` and no regeneration: the energy is ``integral(V i) dt``;
+* **constraints**: the speed of the reference body below the route's limit, applied to
+  the whole train (:func:`speed_limit_expr`), the controller's voltage limits (force and
+  top speed), the traction power limit, the regenerative limits inside the credit, the
+  brake within the train's limit (regenerative + pneumatic, at most the maximum
+  deceleration), the maximum acceleration where the file gives it, and at the end the
+  finish reached at rest, no later than the trip time.
+
+The minimum-time problem (:func:`minimum_time_problem`) has the same constraints and
+``integral(1) dt`` as objective.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from rail_ocp.errors import SettingsError
+from rail_ocp.model.solution import Solution
+from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.problem import TrainOcp
+from rail_ocp.ocp.settings import IpoptSettings
+from rail_ocp.ocp.transcription import NlpResult, transcribe
+from rail_ocp.simulate.integrate import IntegratorSettings, finish_point, simulate_voltage_history
+
+__all__ = [
+    "EcoResult",
+    "EcoSettings",
+    "eco_problem",
+    "energy_terms",
+    "minimum_time_problem",
+    "solve_eco",
+    "speed_limit_expr",
+]
+
+log = logging.getLogger(__name__)
+
+J_PER_KWH = 3.6e6
+SMOOTH_MIN_W = 1e3
+"""Width of the smooth minimum in the regenerative credit, in watts (per metre per second
+of speed for the force term)."""
+
+
+@dataclass(frozen=True)
+class EcoSettings:
+    """The grid and the solver of an eco or minimum-time run.
+
+    Attributes
+    ----------
+    interval_s
+        Nominal length of a collocation interval (the trip time divides into intervals of
+        about this length).
+    degree
+        Radau points per interval.
+    limit_width_m
+        Width of the smoothed steps of the speed limit (each completed before a lower limit
+        begins, begun after the train has passed a higher one's start).
+    ipopt
+        Ipopt's settings.
+    """
+
+    interval_s: float = 0.5
+    degree: int = 3
+    limit_width_m: float = 20.0
+    ipopt: IpoptSettings = field(
+        default_factory=lambda: IpoptSettings(
+            tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
+        )
+    )
+
+    def __post_init__(self) -> None:
+        if not (self.interval_s > 0 and np.isfinite(self.interval_s)):
+            raise SettingsError(f"interval must be a positive number of seconds, got {self.interval_s}")
+        if self.degree < 1:
+            raise SettingsError(f"degree must be at least 1, got {self.degree}")
+        if not self.limit_width_m > 0:
+            raise SettingsError(f"limit width must be positive, got {self.limit_width_m}")
+
+
+def speed_limit_expr(
+    limits_mps: tuple[tuple[float, float], ...], length_m: float, front_m: ca.SX, width_m: float
+) -> ca.SX:
+    """The route's speed limit for a train whose front is at ``front_m``, smoothed and
+    never above the limit of any point the train covers.
+
+    A lower limit from chainage ``s_k`` applies once the front reaches it: its step is
+    complete at ``s_k``; a higher one only once the rear has passed ``s_k``: its step begins
+    at ``s_k + length_m``. The sum of such steps is at most the minimum of the piecewise
+    constant limit over ``[front - length, front]``.
+    """
+    from rail_ocp.model.geometry import smoothstep
+
+    pieces = sorted(limits_mps)
+    out = ca.SX(pieces[0][1])
+    for (_, before), (start, after) in itertools.pairwise(pieces):
+        delta = after - before
+        centre = start - 0.5 * width_m if delta < 0 else start + length_m + 0.5 * width_m
+        out = out + delta * smoothstep(front_m - centre, width_m)
+    return out
+
+
+def _smooth_min(a: ca.SX, b: ca.SX, width: float) -> ca.SX:
+    """A smooth, concave minimum never above ``min(a, b)``."""
+    return 0.5 * (a + b - ca.sqrt((a - b) ** 2 + width**2))
+
+
+def energy_terms(ocp: TrainOcp) -> dict[str, ca.SX]:
+    """The power flows of the declaration's train, in watts.
+
+    ``drawn_W``: electrical power drawn from the supply for traction, ``V i / eta_t``;
+    ``terminal_W``: the motors' terminal power ``V i`` (rim power plus copper loss, Eqs.
+    4-7); ``brake_W``: the whole brake's power ``B v``; ``regen_brake_W``: the regenerative
+    brake's share of it, ``min(B v, F_reg v, P_reg)`` smoothed from below; ``regen_W``: the
+    electrical power returned, ``eta_b`` times that. The friction brake dissipates
+    ``brake_W - regen_brake_W``.
+    """
+    train = ocp.model.train
+    lim = train.limits
+    v = ocp.speed_mps
+    eta_t = 1.0 if lim is None or lim.traction_efficiency is None else lim.traction_efficiency
+    eta_b = 1.0 if lim is None or lim.regen_efficiency is None else lim.regen_efficiency
+    terminal_W = ocp.power_W
+    brake_W = ocp.brake_N * v if ocp.braked else ca.SX(0)
+    if lim is not None and ocp.braked and lim.regen_force_max_N > 0:
+        regen_brake_W = _smooth_min(
+            _smooth_min(brake_W, lim.regen_force_max_N * v, SMOOTH_MIN_W), lim.regen_power_max_W, SMOOTH_MIN_W
+        )
+    else:
+        regen_brake_W = ca.SX(0)
+    return {
+        "drawn_W": terminal_W / eta_t,
+        "regen_W": eta_b * regen_brake_W,
+        "terminal_W": terminal_W,
+        "brake_W": brake_W,
+        "regen_brake_W": regen_brake_W,
+    }
+
+
+def _common(ocp: TrainOcp, settings: EcoSettings) -> None:
+    """The constraints both problems share."""
+    model, train = ocp.model, ocp.model.train
+    route = model.route
+    length = float(sum(v.length_m for v in train.vehicles))
+    limit = speed_limit_expr(route.speed_limits_mps, length, ocp.front_m, settings.limit_width_m)
+    v_unit = max(lim for _, lim in route.speed_limits_mps)
+    ocp.subject_to(ocp.speed_mps - limit, upper=0.0, scale=v_unit)
+    if train.power_max_W is not None:
+        ocp.subject_to(ocp.power_W, upper=train.power_max_W, scale=train.power_max_W)
+    lim = train.limits
+    if lim is not None and lim.acceleration_max_mps2 is not None:
+        accel = model.ode_with_brake(ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p)[ocp.speed_index]
+        ocp.subject_to(accel, upper=lim.acceleration_max_mps2, scale=lim.acceleration_max_mps2)
+    ocp.free_final_time((0.3, 3.0))
+
+
+STOP_SPEED_MPS = 0.1
+"""The finish is reached at rest: at most this speed. Exactly zero makes the NLP degenerate
+(the brake's force, ``B tanh(v / v_s)``, vanishes with the speed, and so does its column of
+the Jacobian at the last node): on a 3 km level line Ipopt then stopped at a stationary point
+with the brake on all the way, 63 % slower than the flat-out run."""
+
+
+def _finish(ocp: TrainOcp, trip_time_s: float | None) -> None:
+    """At the finish, at rest, no later than ``trip_time_s``."""
+    body, finish_m = finish_point(ocp.model)
+    window = None if trip_time_s is None else (-np.inf, float(trip_time_s))
+    ocp.at_position(finish_m, passed=False, time_s=window, speed_mps=(0.0, STOP_SPEED_MPS), body=body)
+
+
+def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, scale_J: float) -> TrainOcp:
+    """The energy-optimal problem: least net energy, at the finish at rest by ``trip_time_s``."""
+    ocp = TrainOcp(model)
+    terms = energy_terms(ocp)
+    ocp.minimize(ocp.integral(terms["drawn_W"] - terms["regen_W"], scale_J))
+    _common(ocp, settings)
+    _finish(ocp, trip_time_s)
+    return ocp
+
+
+def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: float) -> TrainOcp:
+    """The minimum running time, under the same limits."""
+    ocp = TrainOcp(model)
+    ocp.minimize_time(scale_s)
+    _common(ocp, settings)
+    _finish(ocp, None)
+    return ocp
+
+
+# ---------------------------------------------------------------------- warm start
+def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -> Solution:
+    """The flat-out run, integrated along the track: full traction within the controller's
+    limits (the motor's steady force at the top voltage, the current limit, the electrical
+    power ``V i = F v + R i^2`` within the power limit) up
+    to the speed limit (:func:`speed_limit_expr`), cruising on it, braking with the whole
+    brake at the last moment before each lower limit and the finish. Level track, one
+    body, one motor: the minimum-time check and the NLP's first guess.
+    """
+    train, route = model.train, model.route
+    if len(train.motors) != 1 or train.current_max_A is None:
+        raise SettingsError("the flat-out run needs a train with one motor and a current limit")
+    motor = train.motors[0]
+    radius_m = 0.5 * motor.wheel_diameter_m
+    emf_V_per_mps = motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m
+    force_N_per_A = 2.0 * motor.torque_Nm_per_A * motor.count / radius_m
+    resistance_ohm = motor.resistance_ohm
+    veh = train.vehicles
+    davis = (
+        sum(v.davis_a_N for v in veh),
+        sum(v.davis_b_Ns_per_m for v in veh),
+        sum(v.davis_c_Ns2_per_m2 for v in veh),
+    )
+    _, finish_m = finish_point(model)
+    s0 = float(model.initial_state()[0])
+    s = np.linspace(s0, finish_m, points)
+    ds = s[1] - s[0]
+    length = float(sum(v.length_m for v in veh))
+    sym = ca.SX.sym("s")
+    lim_fn = ca.Function("lim", [sym], [speed_limit_expr(route.speed_limits_mps, length, sym, limit_width_m)])
+    v_lim = np.array(lim_fn(s)).ravel()
+    mass = train.mass_kg
+    power_W = np.inf if train.power_max_W is None else train.power_max_W
+
+    copper = resistance_ohm / force_N_per_A**2  # R i^2 = copper F^2
+
+    def traction_N(v: float) -> float:
+        top = force_N_per_A * (train.voltage_max_V - emf_V_per_mps * v) / resistance_ohm
+        # the electrical power V i = F v + R i^2 at most the power limit
+        powered = 2.0 * power_W / (v + np.sqrt(v * v + 4.0 * copper * power_W))
+        return max(min(force_N_per_A * train.current_max_A, powered, top), 0.0)
+
+    def resist_N(v: float) -> float:
+        return davis[0] * np.tanh(v / train.sign_speed_mps) + davis[1] * v + davis[2] * v * v
+
+    v = np.zeros(points)
+    for k in range(1, points):  # v dv/ds = a: a step in v^2
+        vk = v[k - 1]
+        v2 = vk * vk + 2.0 * ds * (traction_N(max(vk, 0.1)) - resist_N(vk)) / mass
+        v[k] = min(np.sqrt(max(v2, 0.0)), v_lim[k])
+    v[-1] = 0.0
+    for k in range(points - 1, 0, -1):
+        v2 = v[k] ** 2 + 2.0 * ds * (train.brake_max_force_N + resist_N(v[k])) / mass
+        v[k - 1] = min(v[k - 1], np.sqrt(v2))
+    v_mid = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
+    t = np.concatenate([[0.0], np.cumsum(ds / v_mid)])
+    accel = np.gradient(v, t)
+    force = mass * accel + np.array([resist_N(x) for x in v])
+    current = np.clip(force / force_N_per_A, 0.0, train.current_max_A)
+    brake = np.clip(-force, 0.0, train.brake_max_force_N)
+    volts = np.clip(emf_V_per_mps * v + resistance_ohm * current, train.voltage_min_V, train.voltage_max_V)
+    sl = model.slices()
+    x = np.zeros((model.nx, points))
+    x[sl["s"]] = s
+    x[sl["v"]] = v
+    x[sl["i"]] = current
+    return Solution(
+        model,
+        "flat_out",
+        t,
+        x,
+        volts,
+        model.p0,
+        None,
+        None,
+        {},
+        brake if train.brake_max_force_N > 0 else None,
+    )
+
+
+def _guess_on_grid(tr: Any, warm: Solution, duration_s: float) -> np.ndarray:
+    t = tr.t_points * duration_s / tr.t_points[-1]
+    states = np.vstack([np.interp(t, warm.time_s, row) for row in warm.states])
+    tv = tr.t_voltage * duration_s / tr.t_points[-1]
+    volts = np.interp(tv, warm.time_s, warm.voltage_V)
+    brake = None if warm.brake_N is None else np.interp(tv[: tr.n_int], warm.time_s, warm.brake_N)
+    n_seg = tr.n_segments
+    return tr.guess(states, volts, brake, np.full(n_seg, duration_s / tr.t_points[-1]))
+
+
+# ---------------------------------------------------------------------- solving
+@dataclass
+class EcoResult:
+    """The optimum, its round trip and its summary."""
+
+    nlp: Solution
+    roundtrip: Solution
+    summary: dict[str, Any]
+    frame: Any
+
+
+def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSettings) -> tuple[Any, NlpResult]:
+    n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
+    from rail_ocp.ocp.defaults import resolve_ipopt
+
+    ocp.scale_states_like(warm)
+    tr = transcribe(ocp, n, nominal_s / n, settings.degree, resolve_ipopt(settings.ipopt, ocp.model))
+    t0 = time.perf_counter()
+    res = tr.solve(_guess_on_grid(tr, warm, warm.time_s[-1]), tr.bounds())
+    tr.solve_time_s = time.perf_counter() - t0
+    return tr, res
+
+
+def _nlp_solution(model: TrainModel, tr: Any, res: NlpResult) -> Solution:
+    """The NLP's trajectory on its interval ends."""
+    states = res.states[:, :: tr.d]
+    volts = np.append(res.voltage_V, res.voltage_V[-1])
+    brake = None if res.brake_N is None else np.append(res.brake_N, res.brake_N[-1])
+    return Solution(model, "eco", res.time_s, states, volts, model.p0, None, None, {}, brake)
+
+
+def _stretched(sol: Solution, duration_s: float) -> Solution:
+    """``sol`` slowed uniformly to take ``duration_s``: the same path, speeds and currents
+    scaled down (a guess below every speed limit if ``sol`` is)."""
+    model = sol.model
+    sl = model.slices()
+    k = duration_s / sol.time_s[-1]
+    x = sol.states.copy()
+    x[sl["v"]] /= k
+    x[sl["i"]] /= k
+    brake = None if sol.brake_N is None else sol.brake_N / k**2
+    return Solution(model, "eco", sol.time_s * k, x, sol.voltage_V / k, sol.p, None, None, {}, brake)
+
+
+def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
+    """Power flows, the electric force and the speed limit as a function of (x, V, B)."""
+    ocp = TrainOcp(model)
+    terms = energy_terms(ocp)
+    length = float(sum(v.length_m for v in model.train.vehicles))
+    limit = speed_limit_expr(model.route.speed_limits_mps, length, ocp.front_m, settings.limit_width_m)
+    force = ca.SX(0)
+    for m_i, motor in enumerate(model.train.motors):
+        radius_m = 0.5 * motor.wheel_diameter_m
+        force += 2.0 * motor.torque_Nm_per_A * motor.count / radius_m * ocp.x[ocp.current_rows[m_i]]
+    names = ["drawn_W", "regen_W", "terminal_W", "brake_W", "regen_brake_W"]
+    outs = [terms[n] for n in names] + [force, limit, ocp.speed_mps, ocp.front_m]
+    return ca.Function("flows", [ocp.x, ocp.voltage_V, ocp.brake_N], [ca.vertcat(*outs)])
+
+
+def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) -> Any:
+    """The ``eco.csv`` table of a trajectory (one row per sample of ``sol``)."""
+    import pandas as pd
+
+    brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
+    f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
+    drawn, regen, _, _, regen_brake_W, force, limit, speed, front = f
+    net_W = drawn - regen
+    speed_safe = np.maximum(speed, 1e-6)
+    energy_J = np.concatenate([[0.0], np.cumsum(0.5 * (net_W[1:] + net_W[:-1]) * np.diff(sol.time_s))])
+    return pd.DataFrame(
+        {
+            "time_s": sol.time_s,
+            "position_m": front,
+            "speed_mps": speed,
+            "speed_limit_mps": limit,
+            "electric_force_N": force - regen_brake_W / speed_safe,
+            "friction_brake_force_N": np.maximum(brake - regen_brake_W / speed_safe, 0.0),
+            "power_W": net_W,
+            "energy_kWh": energy_J / J_PER_KWH,
+        }
+    )
+
+
+def _integral(t: np.ndarray, y: np.ndarray) -> float:
+    return float(np.trapezoid(y, t))
+
+
+def energy_balance(model: TrainModel, sol: Solution, settings: EcoSettings) -> dict[str, float]:
+    """Energies along a trajectory, in kWh: drawn from the supply for traction, regenerated,
+    the net, at the rim, lost in the motors and the drive, dissipated by the friction
+    brake, and the change of kinetic energy."""
+    brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
+    f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
+    drawn, regen, _, brake_W, regen_brake_W, force, _, speed, _ = f
+    t = sol.time_s
+    wheel = _integral(t, force * speed)
+    kinetic = 0.5 * model.train.mass_kg * (speed[-1] ** 2 - speed[0] ** 2)
+    out = {
+        "drawn_kWh": _integral(t, drawn),
+        "regenerated_kWh": _integral(t, regen),
+        "net_kWh": _integral(t, drawn - regen),
+        "traction_at_wheel_kWh": wheel,
+        "traction_losses_kWh": _integral(t, drawn) - wheel,
+        "regenerative_braking_at_wheel_kWh": _integral(t, regen_brake_W),
+        "friction_braked_kWh": _integral(t, brake_W - regen_brake_W),
+        "kinetic_change_kWh": kinetic,
+    }
+    return {k: v / J_PER_KWH for k, v in out.items()}
+
+
+ROUNDTRIP_SHORT_M = 1.0
+"""The round trip is compared with the NLP up to this distance before the finish: the NLP
+stops at the finish, and the replay, which stops within millimetres of it, may stop short."""
+
+
+def _round_trip(
+    model: TrainModel, nlp: Solution, res: NlpResult, output: IntegratorSettings | None
+) -> tuple[Solution, Solution]:
+    """The NLP's controls replayed by the integrator up to :data:`ROUNDTRIP_SHORT_M` before
+    the finish, and the NLP's own trajectory up to the same point (interpolated)."""
+    from dataclasses import replace
+
+    body, finish_m = finish_point(model)
+    short = replace(model.route, finish_position_m=finish_m - ROUNDTRIP_SHORT_M)
+    replay_model = TrainModel(model.train, short, model.options)
+    rt = simulate_voltage_history(
+        replay_model, res.time_s, res.voltage_V, "piecewise_constant", settings=output, brake_N=res.brake_N
+    )
+    positions = np.asarray(nlp.positions_m[body])
+    k = int(np.searchsorted(positions, finish_m - ROUNDTRIP_SHORT_M))
+    w = (finish_m - ROUNDTRIP_SHORT_M - positions[k - 1]) / (positions[k] - positions[k - 1])
+    t_end = nlp.time_s[k - 1] + w * (nlp.time_s[k] - nlp.time_s[k - 1])
+    x_end = nlp.states[:, k - 1] + w * (nlp.states[:, k] - nlp.states[:, k - 1])
+    brake = None if nlp.brake_N is None else np.append(nlp.brake_N[:k], nlp.brake_N[k - 1])
+    cut = Solution(
+        model,
+        "eco",
+        np.append(nlp.time_s[:k], t_end),
+        np.hstack([nlp.states[:, :k], x_end[:, None]]),
+        np.append(nlp.voltage_V[:k], nlp.voltage_V[k - 1]),
+        nlp.p,
+        None,
+        float(t_end),
+        {},
+        brake,
+    )
+    return rt, cut
+
+
+def solve_eco(
+    model: TrainModel,
+    settings: EcoSettings,
+    trip_time_s: float | None = None,
+    time_reserve: float | None = None,
+    minimum_time: bool = False,
+    output: IntegratorSettings | None = None,
+) -> EcoResult:
+    """The minimum running time and/or the energy-optimal run, with its round trip.
+
+    Parameters
+    ----------
+    model
+        The train on its route, without yaw states.
+    settings
+        The grid and the solver.
+    trip_time_s
+        Arrive no later than this (s).
+    time_reserve
+        Or: arrive within ``(1 + time_reserve)`` times the minimum running time.
+    minimum_time
+        Or: only the minimum running time.
+    output
+        The round trip's integrator settings.
+    """
+    if sum(x is not None and x is not False for x in (trip_time_s, time_reserve, minimum_time or None)) != 1:
+        raise SettingsError("give exactly one of a trip time, a time reserve or minimum time")
+    t_start = time.perf_counter()
+    flat = flat_out_run(model, settings.limit_width_m)
+    summary: dict[str, Any] = {"flat_out_time_s": float(flat.time_s[-1])}
+    build_s = solve_s = 0.0
+    warm = flat
+    if minimum_time or time_reserve is not None:
+        t_guess = float(flat.time_s[-1])
+        tr, res = _solve(minimum_time_problem(model, settings, t_guess), flat, t_guess, settings)
+        build_s, solve_s = tr.build_time_s, tr.solve_time_s
+        summary["minimum_time_s"] = float(res.time_s[-1])
+        summary["minimum_time_ipopt_iterations"] = res.iterations
+        warm = _nlp_solution(model, tr, res)
+        trip_time_s = float(res.time_s[-1]) * (1.0 + (time_reserve or 0.0))
+    if not minimum_time:
+        assert trip_time_s is not None
+        if trip_time_s < flat.time_s[-1] * 0.98:
+            log.warning("trip time %.1f s is below the flat-out run's %.1f s", trip_time_s, flat.time_s[-1])
+        # the kinetic energy at the top speed of the flat-out run: the energy's order
+        scale_J = max(0.5 * model.train.mass_kg * float(flat.speed_mps.max()) ** 2, 1.0)
+        ocp = eco_problem(model, trip_time_s, settings, scale_J)
+        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings)
+        build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
+        summary["trip_time_limit_s"] = trip_time_s
+    nlp = _nlp_solution(model, tr, res)
+    rt, nlp_cut = _round_trip(model, nlp, res, output)
+    nlp_bal = energy_balance(model, nlp, settings)
+    rt_bal = energy_balance(model, rt, settings)
+    cut_bal = energy_balance(model, nlp_cut, settings)
+    arrival_nlp = float(nlp_cut.time_s[-1])
+    summary |= {
+        "route": model.route.name,
+        "train": model.train.name,
+        "energy_kWh": nlp_bal["net_kWh"],
+        "trip_time_s": float(res.time_s[-1]),
+        "regenerated_kWh": nlp_bal["regenerated_kWh"],
+        "max_coupler_force_N": None,
+        "ipopt_status": res.status,
+        "ipopt_iterations": res.iterations,
+        "nlp_intervals": tr.n_int,
+        "build_time_s": build_s,
+        "solve_time_s": solve_s,
+        "energy_balance_kWh": nlp_bal,
+        "roundtrip": {
+            "compared_up_to_m": ROUNDTRIP_SHORT_M,
+            "arrival_time_s": float(rt.finish_time_s),
+            "nlp_arrival_time_s": arrival_nlp,
+            "energy_kWh": rt_bal["net_kWh"],
+            "nlp_energy_kWh": cut_bal["net_kWh"],
+            "arrival_time_difference": float(rt.finish_time_s / arrival_nlp - 1.0),
+            "energy_difference": float(rt_bal["net_kWh"] / cut_bal["net_kWh"] - 1.0)
+            if cut_bal["net_kWh"]
+            else None,
+        },
+        "wall_time_s": time.perf_counter() - t_start,
+    }
+    return EcoResult(nlp, rt, summary, trajectory_table(model, rt, settings))
