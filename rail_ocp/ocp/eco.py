@@ -45,6 +45,7 @@ from rail_ocp.simulate.integrate import IntegratorSettings, finish_point, simula
 __all__ = [
     "EcoResult",
     "EcoSettings",
+    "PointTrain",
     "eco_problem",
     "energy_terms",
     "minimum_time_problem",
@@ -206,6 +207,45 @@ def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: floa
 
 
 # ---------------------------------------------------------------------- warm start
+@dataclass(frozen=True)
+class PointTrain:
+    """The constants of a train of one body and one motor, in its steady state: the
+    back-emf per speed and the force per ampere (Eqs. 4-7), the armature resistance, the
+    Davis coefficients (Eqs. 8-9) and the regularisation speed of their constant term."""
+
+    emf_V_per_mps: float
+    force_N_per_A: float
+    resistance_ohm: float
+    davis: tuple[float, float, float]
+    sign_speed_mps: float
+
+    @classmethod
+    def of(cls, model: TrainModel) -> PointTrain:
+        """The constants of ``model``'s train (one motor, a current limit)."""
+        train = model.train
+        if len(train.motors) != 1 or train.current_max_A is None:
+            raise SettingsError("the flat-out run needs a train with one motor and a current limit")
+        motor = train.motors[0]
+        radius_m = 0.5 * motor.wheel_diameter_m
+        veh = train.vehicles
+        return cls(
+            emf_V_per_mps=motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m,
+            force_N_per_A=2.0 * motor.torque_Nm_per_A * motor.count / radius_m,
+            resistance_ohm=motor.resistance_ohm,
+            davis=(
+                sum(v.davis_a_N for v in veh),
+                sum(v.davis_b_Ns_per_m for v in veh),
+                sum(v.davis_c_Ns2_per_m2 for v in veh),
+            ),
+            sign_speed_mps=train.sign_speed_mps,
+        )
+
+    def resistance_N(self, v: Any) -> Any:
+        """Davis resistance at speed ``v`` (a number or an array)."""
+        a, b, c = self.davis
+        return a * np.tanh(v / self.sign_speed_mps) + b * v + c * v * v
+
+
 def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -> Solution:
     """The flat-out run, integrated along the track: full traction within the controller's
     limits (the motor's steady force at the top voltage, the current limit, the electrical
@@ -215,19 +255,9 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
     body, one motor: the minimum-time check and the NLP's first guess.
     """
     train, route = model.train, model.route
-    if len(train.motors) != 1 or train.current_max_A is None:
-        raise SettingsError("the flat-out run needs a train with one motor and a current limit")
-    motor = train.motors[0]
-    radius_m = 0.5 * motor.wheel_diameter_m
-    emf_V_per_mps = motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m
-    force_N_per_A = 2.0 * motor.torque_Nm_per_A * motor.count / radius_m
-    resistance_ohm = motor.resistance_ohm
+    pt = PointTrain.of(model)
+    emf_V_per_mps, force_N_per_A, resistance_ohm = pt.emf_V_per_mps, pt.force_N_per_A, pt.resistance_ohm
     veh = train.vehicles
-    davis = (
-        sum(v.davis_a_N for v in veh),
-        sum(v.davis_b_Ns_per_m for v in veh),
-        sum(v.davis_c_Ns2_per_m2 for v in veh),
-    )
     _, finish_m = finish_point(model)
     s0 = float(model.initial_state()[0])
     s = np.linspace(s0, finish_m, points)
@@ -247,8 +277,7 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
         powered = 2.0 * power_W / (v + np.sqrt(v * v + 4.0 * copper * power_W))
         return max(min(force_N_per_A * train.current_max_A, powered, top), 0.0)
 
-    def resist_N(v: float) -> float:
-        return davis[0] * np.tanh(v / train.sign_speed_mps) + davis[1] * v + davis[2] * v * v
+    resist_N = pt.resistance_N
 
     v = np.zeros(points)
     for k in range(1, points):  # v dv/ds = a: a step in v^2
@@ -360,9 +389,15 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
 
     brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
     f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
-    drawn, regen, _, _, regen_brake_W, force, limit, speed, front = f
+    drawn, regen, _, _, _, force, limit, speed, front = f
     net_W = drawn - regen
-    speed_safe = np.maximum(speed, 1e-6)
+    lim = model.train.limits
+    if lim is not None and lim.regen_force_max_N > 0:
+        regen_N = np.minimum(
+            brake, np.minimum(lim.regen_force_max_N, lim.regen_power_max_W / np.maximum(speed, 1e-6))
+        )
+    else:
+        regen_N = np.zeros_like(brake)
     energy_J = np.concatenate([[0.0], np.cumsum(0.5 * (net_W[1:] + net_W[:-1]) * np.diff(sol.time_s))])
     return pd.DataFrame(
         {
@@ -370,8 +405,8 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
             "position_m": front,
             "speed_mps": speed,
             "speed_limit_mps": limit,
-            "electric_force_N": force - regen_brake_W / speed_safe,
-            "friction_brake_force_N": np.maximum(brake - regen_brake_W / speed_safe, 0.0),
+            "electric_force_N": force - regen_N,
+            "friction_brake_force_N": brake - regen_N,
             "power_W": net_W,
             "energy_kWh": energy_J / J_PER_KWH,
         }
