@@ -40,6 +40,7 @@ from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.transcription import NlpResult, transcribe
+from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
 from rail_ocp.simulate.integrate import IntegratorSettings, finish_point, simulate_voltage_history
 
 __all__ = [
@@ -61,7 +62,7 @@ SMOOTH_MIN_W = 1e3
 of speed for the force term)."""
 
 
-@dataclass(frozen=True)
+@settings_dataclass
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
 
@@ -79,22 +80,14 @@ class EcoSettings:
         Ipopt's settings.
     """
 
-    interval_s: float = 0.5
-    degree: int = 3
-    limit_width_m: float = 20.0
+    interval_s: PositiveFloat = 0.5
+    degree: PositiveInt = 3
+    limit_width_m: PositiveFloat = 20.0
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
         )
     )
-
-    def __post_init__(self) -> None:
-        if not (self.interval_s > 0 and np.isfinite(self.interval_s)):
-            raise SettingsError(f"interval must be a positive number of seconds, got {self.interval_s}")
-        if self.degree < 1:
-            raise SettingsError(f"degree must be at least 1, got {self.degree}")
-        if not self.limit_width_m > 0:
-            raise SettingsError(f"limit width must be positive, got {self.limit_width_m}")
 
 
 def speed_limit_expr(
