@@ -29,6 +29,8 @@ chosen from it. Results go to ``<out>/feedback_speed.json``. Issue #18's target:
 feedback IS in at most 0.05 s, measured as 0.19 s before it: ``--baseline`` times
 another checkout (main before the issue) and this one in alternating processes, three
 rounds, so that the speed-up can be read under any load.
+
+Needs scipy (``pip install scipy``), which rail_ocp itself does not.
 """
 
 from __future__ import annotations

@@ -237,7 +237,7 @@ def detect_limit_cycle(
     change, or a journey's long stays at a limit, swing a few times at most (test route,
     K = 500: none; CH_StGallen_Wil, 40 wagons at vehicle fidelity, K = 500: none).
     """
-    from scipy.ndimage import uniform_filter1d
+    import pandas as pd
 
     train = sol.model.train
     keep = sol.time_s > after_s
@@ -251,7 +251,8 @@ def detect_limit_cycle(
     if v.size > 1:
         dt = float(np.median(np.diff(sol.time_s[keep])))
         width = max(round(window_s / dt), 11) if dt > 0 else 11
-        deviation = v - uniform_filter1d(v, size=width, mode="nearest")
+        local_mean = pd.Series(v).rolling(width, center=True, min_periods=1).mean().to_numpy()
+        deviation = v - local_mean
         threshold = amplitude_fraction * span
         swings = _sign_changes(np.where(deviation > threshold, 1, np.where(deviation < -threshold, -1, 0)))
     detected = switches >= min_switches or swings >= 2 * min_switches
