@@ -961,11 +961,18 @@ def sweep_command(
 def reproduce(
     out: Annotated[
         Path,
-        typer.Option("--out", "-o", help=_h("Directory for the reports and figures.")),
-    ] = Path("results"),
+        typer.Option(
+            "--out",
+            "-o",
+            help=_h(
+                "Directory for the reports and figures (default out/reproduction; "
+                "--out results regenerates the committed reproduction)."
+            ),
+        ),
+    ] = RUN_OUT / "reproduction",
     quiet: QuietOpt = False,
 ) -> None:
-    """Regenerate results/paper_reproduction.md: every figure of the paper beside ours."""
+    """The paper's figures beside ours (results/paper_reproduction.md with --out results)."""
     from rail_ocp.reports.reproduce import write_reproduction
 
     _setup_logging(quiet)
@@ -982,7 +989,7 @@ def line_report(
     load: LoadOpt = "loaded",
     fidelity: FidelityOpt = "vehicle",
     gain: GainOpt = 1000.0,
-    out: OutOpt = Path("results/CH_StGallen_Wil"),
+    out: OutOpt = RUN_OUT / "line_report",
     quiet: QuietOpt = False,
 ) -> None:
     """Feedback IS of a full-scale train on a real line, and its report (report.md, figures, CSV, JSON)."""
