@@ -714,7 +714,7 @@ def test_integration_method_defaults_and_validation():
     assert resolved(IntegratorSettings(), line).method == "adams"
     assert resolved(IntegratorSettings(), test_route).method == "bdf"
     assert resolved(IntegratorSettings(method="bdf"), line).method == "bdf"
-    with pytest.raises(SettingsError, match="'bdf' or 'adams'"):
+    with pytest.raises(SettingsError, match="'bdf', 'adams' or None"):
         IntegratorSettings(method="rk4")
 
 
