@@ -40,6 +40,11 @@ def no_compute(monkeypatch):
     def refuse(*args, **kwargs):
         raise Computed
 
+    # Import every module that binds these names first: a module imported while they are
+    # patched (ocp.compare imports simulate_feedback) would keep the stand-in for good.
+    import rail_ocp.ocp.compare
+    import rail_ocp.ocp.inverse  # noqa: F401
+
     for target in (
         "rail_ocp.simulate.integrate.simulate_feedback",
         "rail_ocp.simulate.integrate.simulate_forward",
