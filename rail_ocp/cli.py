@@ -277,30 +277,14 @@ def _check_size(
 @contextlib.contextmanager
 def _progress(quiet: bool) -> Iterator[None]:
     """Render the library's progress reports as rich bars on stderr: count, elapsed time, ETA."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import Progress
 
     from rail_ocp.io import progress
 
     if quiet:
         yield
         return
-    bars = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=err_console,
-        transient=True,
-    )
+    bars = Progress(*progress.bar_columns("{task.description}"), console=err_console, transient=True)
     tasks: dict[str, Any] = {}
     last: dict[str, float] = {}
 

@@ -20,8 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
+from typing import Any
 
-__all__ = ["Sink", "report", "reporting"]
+__all__ = ["Sink", "bar_columns", "report", "reporting"]
 
 Sink = Callable[[float, float, str, str], None]
 """A receiver of progress: ``sink(done, total, label, detail)``; ``done`` grows towards ``total``."""
@@ -57,3 +58,26 @@ def reporting(sink: Sink) -> Iterator[None]:
         yield
     finally:
         _sink.reset(token)
+
+
+def bar_columns(label: str, *extra: str) -> tuple[Any, ...]:
+    """The columns of every rich progress bar the toolkit draws: ``label`` (a rich
+    ``TextColumn`` template), the bar, the count, ``extra`` text columns, the elapsed time
+    and the ETA."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return (
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        *(TextColumn(text) for text in extra),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )

@@ -128,24 +128,11 @@ def _progress(enabled: bool, total: int) -> Iterator[Any]:
         yield lambda failed: None
         return
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import Progress
 
-    columns = (
-        TextColumn("sweep"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[failed]} failed"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
+    from rail_ocp.io.progress import bar_columns
+
+    columns = bar_columns("sweep", "{task.fields[failed]} failed")
     with Progress(*columns, console=Console(stderr=True)) as bar:
         task = bar.add_task("sweep", total=total, failed=0)
         yield lambda failed: bar.update(task, advance=1, failed=failed)
