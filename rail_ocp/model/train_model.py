@@ -27,6 +27,23 @@ Parameters
 Every physical number (masses, inertias, stiffnesses, motor constants, Davis coefficients,
 gravity, curving coefficient) is an entry of one CasADi parameter vector ``p``. A sweep over
 mass, gain or voltage re-evaluates the same functions with another ``p``: no rebuild.
+(The adhesion law and the axle loads are constants of the build: see below.)
+
+Adhesion
+--------
+A train whose file has an ``[adhesion]`` table transmits at most ``mu(v) N`` through each
+wheel-rail contact (``ModelOptions.adhesion``: ``"dry"``, ``"wet"`` or ``"off"``), with
+Curtius and Kniffler's dry-rail law ``mu = 7.5 / (v_kmh + 44) + 0.161``
+(:func:`curtius_kniffler`), times the file's wet-rail factor on wet rail. ``N`` is the
+static weight on the axle, ``m g`` (the normal component ``m g cos(theta)`` on a gradient
+differs by less than 0.08 % up to 4 %, and is not modelled). Each driven wheelset's force,
+Eq. (7), and each body's share of the friction brake pass through :func:`saturate`: the
+identity up to :data:`ADHESION_KNEE` of the limit, then a smooth approach to the limit
+itself. Slip is not modelled: the wheel keeps the train's speed, and the torque beyond
+the limit is lost (the motor's current and power are those of the unslipping wheel), which
+is what a wheel-slip controller aims at. The optimal control never uses that part: its
+adhesion constraint (:mod:`rail_ocp.ocp.limits`) keeps every force below the knee, where
+the saturation is exact.
 """
 
 from __future__ import annotations
@@ -37,13 +54,88 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from rail_ocp.errors import SettingsError
 from rail_ocp.model.compiled import Compiled
 from rail_ocp.model.geometry import RouteGeometry
 from rail_ocp.scenario import Motor, Route, Train, check_journey
 
-__all__ = ["ModelOptions", "TrainModel"]
+__all__ = [
+    "ADHESION_CONDITIONS",
+    "ADHESION_KNEE",
+    "ModelOptions",
+    "TrainModel",
+    "adhesion_factor",
+    "curtius_kniffler",
+    "saturate",
+]
 
 _RANK = {"wheelset": 0, "bogie": 1, "carbody": 2}
+
+ADHESION_CONDITIONS = ("dry", "wet", "off")
+"""Rail conditions of ``ModelOptions.adhesion``."""
+
+ADHESION_KNEE = 0.99
+"""Fraction of the adhesion limit up to which :func:`saturate` is the identity."""
+
+
+def curtius_kniffler(speed_mps: ca.SX | float) -> ca.SX | float:
+    """Curtius and Kniffler's dry-rail adhesion coefficient, ``7.5 / (v_kmh + 44) + 0.161``,
+    of the speed's magnitude (``|v|`` in km/h)."""
+    return 7.5 / (3.6 * ca.fabs(speed_mps) + 44.0) + 0.161
+
+
+def saturate(force_N: ca.SX, limit_N: ca.SX, knee: float = ADHESION_KNEE) -> ca.SX:
+    """The force a contact transmits: ``force_N`` while ``|force_N| <= knee * limit_N``,
+    beyond that ``sign(F) (k L + (1 - k) L tanh((|F| - k L) / ((1 - k) L)))``.
+
+    Twice continuously differentiable (value, slope 1 and curvature 0 meet at the knee),
+    exact below the knee, never above the limit and tending to it as ``|F|`` grows: 99.9 %
+    of it once ``|F|`` exceeds it by 3.3 (1 - k) L. A symmetric tanh saturation
+    ``L tanh(F / L)`` would be smooth too, but 7.6 % short of ``F`` at half the limit.
+    """
+    knee_N = knee * limit_N
+    band_N = (1.0 - knee) * limit_N
+    excess = ca.fabs(force_N) - knee_N
+    beyond = ca.sign(force_N) * (knee_N + band_N * ca.tanh(excess / band_N))
+    return ca.if_else(excess > 0, beyond, force_N)
+
+
+def _check_condition(condition: str) -> None:
+    if condition not in ADHESION_CONDITIONS:
+        raise SettingsError(f"adhesion must be one of {', '.join(ADHESION_CONDITIONS)}, got {condition!r}")
+
+
+def adhesion_factor(train: Train, condition: str) -> float | None:
+    """The multiple of the dry-rail law that limits ``train`` on rail in ``condition``.
+
+    Parameters
+    ----------
+    train
+        The train; its ``adhesion`` is the file's ``[adhesion]`` table.
+    condition
+        ``"dry"``, ``"wet"`` or ``"off"``.
+
+    Returns
+    -------
+    float or None
+        1 on dry rail, the file's wet-rail factor on wet rail; ``None`` (no limit) for
+        ``"off"`` or a train without ``[adhesion]`` on dry rail.
+
+    Raises
+    ------
+    SettingsError
+        An unknown condition, ``"wet"`` for a train without ``[adhesion]``, or a train whose
+        driven wheelsets have no axle load.
+    """
+    _check_condition(condition)
+    if condition == "off" or (train.adhesion is None and condition == "dry"):
+        return None
+    if train.adhesion is None:
+        raise SettingsError(f"train {train.name!r} has no [adhesion] table: no wet-rail factor to apply")
+    missing = [m.name for m in train.motors if m.axle_load_kg is None]
+    if missing:
+        raise SettingsError(f"train {train.name!r}: no axle load for motor(s) {', '.join(missing)}")
+    return 1.0 if condition == "dry" else train.adhesion.wet_rail_factor
 
 
 @dataclass(frozen=True)
@@ -56,10 +148,18 @@ class ModelOptions:
         Include the yaw angle and rate of every body (Eqs. 10-15).
     curvature_abs_eps_per_m
         Smoothing of ``|kappa|`` in the curving resistance, ``sqrt(k^2 + eps^2) - eps``.
+    adhesion
+        Rail condition: ``"dry"`` (the default: Curtius-Kniffler where the train's file has
+        an ``[adhesion]`` table, no limit otherwise), ``"wet"`` (times the file's wet-rail
+        factor) or ``"off"`` (no limit).
     """
 
     yaw: bool = True
     curvature_abs_eps_per_m: float = 1e-4
+    adhesion: str = "dry"
+
+    def __post_init__(self) -> None:
+        _check_condition(self.adhesion)
 
 
 class TrainModel:
@@ -83,6 +183,8 @@ class TrainModel:
         self.nm = len(train.motors)
         self.motor_counts = np.array([m.count for m in train.motors], dtype=float)
         self.ref = train.body_index(train.reference_body)
+        #: multiple of the dry-rail adhesion law in force (None: no adhesion limit)
+        self.adhesion_factor = adhesion_factor(train, self.options.adhesion)
         self._build_parameters()
         self._build()
 
@@ -261,11 +363,17 @@ class TrainModel:
             force[b] += tension  # Eq. (3): F_s,t = -F_s,l
         didt = [self._current_rate(motor, u, cur[m_i], v) for m_i, motor in enumerate(t.motors)]
         traction_total = ca.SX(0)
-        for m_i, motor in enumerate(t.motors):
-            x_w = self._wheelset_traction(motor, cur[m_i])
+        axle_force, axle_limit = self._driven_axles(v, cur)
+        if self.adhesion_factor is not None:
+            axle_force = [
+                saturate(f, self.adhesion_factor * lim) for f, lim in zip(axle_force, axle_limit, strict=True)
+            ]
+        axle = iter(axle_force)
+        for motor in t.motors:
             for w in self._wheelsets(motor):
-                force[w] += motor.count * x_w
-                traction_total += motor.count * x_w
+                f_w = next(axle)
+                force[w] += f_w
+                traction_total += f_w
         resistance_total = ca.SX(0)
         for j, r_j in self._davis_resistances(v, mass):
             force[j] -= r_j
@@ -278,6 +386,18 @@ class TrainModel:
         curving_total = _running_sum(curving)
         for j, f_brake in enumerate(self._friction_brake_forces(brake, mass, v)):
             force[j] -= f_brake
+
+        coupler_force = [f for link, f in zip(t.links, link_force, strict=True) if link.kind == "coupler"]
+        self.coupler_forces = ca.Function(
+            "coupler_forces", [x, self.p], [ca.vertcat(*coupler_force)], ["x", "p"], ["coupler_forces_N"]
+        )
+        self.driven_axles = ca.Function(
+            "driven_axles",
+            [x, self.p],
+            [ca.vertcat(*self._driven_axles(v, cur)[0]), ca.vertcat(*axle_limit)],
+            ["x", "p"],
+            ["force_N", "dry_limit_N"],
+        )
 
         accel = ca.vertcat(*force) / mass  # surge row of Eq. (1) in track coordinates
         e_dot = v - v[self.ref]
@@ -349,6 +469,20 @@ class TrainModel:
         """Traction of one motor on each of its wheelsets, Eq. (7) (no gear ratio)."""
         return 2.0 * self.par(f"{motor.name} Kt [N m/A]") * current / self._wheel_radius(motor)  # Eq. (7)
 
+    def _driven_axles(self, v: ca.SX, cur: ca.SX) -> tuple[list[ca.SX], list[ca.SX]]:
+        """Every driven wheelset's force, motor by motor: Eq. (7) times the motor's count
+        (before adhesion), and the dry-rail adhesion limit ``mu(v) m_axle g`` at the
+        wheelset's speed (zero for a motor without an axle load)."""
+        g = self.par("gravity [m/s2]")
+        forces, limits = [], []
+        for m_i, motor in enumerate(self.train.motors):
+            x_w = motor.count * self._wheelset_traction(motor, cur[m_i])
+            load_N = (motor.axle_load_kg or 0.0) * g
+            for w in self._wheelsets(motor):
+                forces.append(x_w)
+                limits.append(curtius_kniffler(v[w]) * load_N)
+        return forces, limits
+
     def _davis_resistances(self, v: ca.SX, mass: ca.SX) -> list[tuple[int, ca.SX]]:
         """Davis resistance of every body, Eqs. (8)-(9), as (body index, force) pairs.
 
@@ -384,10 +518,19 @@ class TrainModel:
         return [mass[j] * g * c_curv * kappa_abs[j] * ca.tanh(v[j] / vs) for j in range(self.nb)]
 
     def _friction_brake_forces(self, brake: ca.SX, mass: ca.SX, v: ca.SX) -> list[ca.SX]:
-        """The demanded friction-brake force shared by mass (braked weight), opposing motion."""
+        """The demanded friction-brake force shared by mass (braked weight), opposing motion;
+        under an adhesion limit each body's share is at most ``mu(v) m g`` (every axle
+        braked, the body's weight on them)."""
         vs = self.par("sign speed [m/s]")
         m_total = sum(mass[j] for j in range(self.nb))
-        return [brake * mass[j] / m_total * ca.tanh(v[j] / vs) for j in range(self.nb)]
+        shares = [brake * mass[j] / m_total for j in range(self.nb)]
+        if self.adhesion_factor is not None:
+            g = self.par("gravity [m/s2]")
+            shares = [
+                saturate(f, self.adhesion_factor * curtius_kniffler(v[j]) * mass[j] * g)
+                for j, f in enumerate(shares)
+            ]
+        return [f * ca.tanh(v[j] / vs) for j, f in enumerate(shares)]
 
     def _yaw_moments(
         self, psi: ca.SX, r: ca.SX, s_body: ca.SX, v: ca.SX, accel: ca.SX, kappa: ca.SX

@@ -45,7 +45,7 @@ from rail_ocp.scenario.schema import (
     validate,
 )
 from rail_ocp.scenario.shipped import known_routes, known_trains, scenario_dir
-from rail_ocp.scenario.types import Body, Link, Motor, Route, ScenarioError, Train, Vehicle
+from rail_ocp.scenario.types import Adhesion, Body, Link, Motor, Route, ScenarioError, Train, Vehicle
 
 # --------------------------------------------------------------------------- locating
 
@@ -138,6 +138,7 @@ def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
             )
         vt = spec.vehicles[entry.vehicle]
         base = entry.name or entry.vehicle
+        axle_load_kg = _axle_load_kg(vt)
         for copy in range(entry.count):
             vname = base if entry.count == 1 else f"{base}{copy + 1}"
             names = []
@@ -178,6 +179,7 @@ def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
                         torque_Nm_per_A=mf.torque_Nm_per_A,
                         gear_ratio=mf.gear_ratio,
                         wheel_diameter_m=mf.wheel_diameter_m,
+                        axle_load_kg=axle_load_kg,
                     )
                 )
             front_body = f"{vname}.{vt.front_body}"
@@ -254,7 +256,18 @@ def parse_train(data: dict[str, Any], source: Path | str = "<train>") -> Train:
         power_max_W=ctl.power_max_W,
         brake_max_force_N=brake_force,
         source=str(source),
+        adhesion=None
+        if spec.adhesion is None
+        else Adhesion(spec.adhesion.wet_rail_factor, spec.adhesion.law),
+        max_coupler_force_N=spec.coupler.max_force_N,
     )
+
+
+def _axle_load_kg(vt: VehicleType) -> float | None:
+    """The mass resting on each wheelset of a vehicle type: its mass shared equally by its
+    wheelsets (static loads, no weight transfer); ``None`` for a type without wheelsets."""
+    wheelsets = sum(1 for b in vt.bodies if b.kind == "wheelset")
+    return sum(b.mass_kg for b in vt.bodies) / wheelsets if wheelsets else None
 
 
 def _stem_name(source: Path | str) -> str:

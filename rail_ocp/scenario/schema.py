@@ -171,6 +171,14 @@ class Coupler(_Table):
     k_N_per_m: Positive | None = None
     c_Ns_per_m: NonNegative | None = None
     gap_m: NonNegative = 0.0
+    max_force_N: Positive | None = None  # |tension or compression| limit (rail_ocp.ocp.limits)
+
+
+class AdhesionTable(_Table):
+    """The wheel-rail adhesion law; a file without the table has no adhesion limit."""
+
+    law: Literal["curtius_kniffler"] = "curtius_kniffler"
+    wet_rail_factor: Annotated[float, Field(gt=0.0, le=1.0)]
 
 
 class TractionLimits(_Table):
@@ -243,6 +251,7 @@ class TrainFile(_Table):
     brakes: Brakes = Brakes()
     resistance: Resistance = Resistance()
     coupler: Coupler = Coupler()
+    adhesion: AdhesionTable | None = None
     loads: dict[Text, Text] = {}  # read by rail_ocp.scenario.consist.load_consist
     traction_limits: TractionLimits | None = None
     vehicles: Annotated[dict[Text, VehicleType], Field(min_length=1)]

@@ -12,6 +12,7 @@ from pathlib import Path
 from rail_ocp.errors import RailOcpError
 
 __all__ = [
+    "Adhesion",
     "Body",
     "DrivingLimits",
     "EtcsTrackData",
@@ -83,6 +84,21 @@ class Motor:
     gear_ratio: float
     wheel_diameter_m: float
     count: int = 1  # identical motors in parallel, sharing these wheelsets' speed
+    # mass whose weight rests on each wheelset the motor drives (the adhesive load); None
+    # where the file does not say (a TTOBench train)
+    axle_load_kg: float | None = None
+
+
+@dataclass(frozen=True)
+class Adhesion:
+    """The wheel-rail adhesion law of a train's file (its ``[adhesion]`` table).
+
+    The law is Curtius-Kniffler's for dry rail, ``mu(v) = 7.5 / (v_kmh + 44) + 0.161``;
+    on wet rail it is multiplied by ``wet_rail_factor``.
+    """
+
+    wet_rail_factor: float
+    law: str = "curtius_kniffler"
 
 
 @dataclass(frozen=True)
@@ -206,6 +222,8 @@ class Train:
     brake_max_force_N: float = 0.0
     source: str = ""
     limits: DrivingLimits | None = None  # a TTOBench train's limits (rail_ocp.scenario.ttobench_train)
+    adhesion: Adhesion | None = None  # None: no adhesion limit (the file has no [adhesion])
+    max_coupler_force_N: float | None = None  # |coupler force| limit of [coupler], if given
 
     @property
     def motor_count(self) -> int:
