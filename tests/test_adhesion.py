@@ -230,9 +230,10 @@ def test_simulations_respect_the_adhesion_limit(climb, loco, run):
 # ------------------------------------------------------------------ optimal control
 
 
-def minimum_time(model: TrainModel, factor: float | None, distance_m: float = 150.0, n: int = 50):
+def minimum_time(model: TrainModel, constrain=None, distance_m: float = 150.0, n: int = 50):
     """Minimum time over ``distance_m`` of level line from rest, within the current and
-    power limits, with (``factor``) or without the adhesion constraint."""
+    power limits, and the limits ``constrain(ocp)`` adds (also used by
+    tests/test_coupler_limits.py)."""
     train = model.train
     ocp = TrainOcp(model)
     nominal_s = 25.0
@@ -242,8 +243,8 @@ def minimum_time(model: TrainModel, factor: float | None, distance_m: float = 15
     ocp.bound("current_A", 0.0, train.current_max_A)
     ocp.subject_to(ocp.power_W, upper=train.power_max_W, scale=train.power_max_W)
     ocp.at_position(s0 + distance_m, passed=True, body=model.ref)
-    if factor is not None:
-        adhesion_limit(ocp, factor)
+    if constrain is not None:
+        constrain(ocp)
     sl = model.slices()
     scale = np.ones(model.nx)
     scale[sl["s"]], scale[sl["e"]], scale[sl["v"]], scale[sl["i"]] = 100.0, 0.05, 15.0, 3000.0
@@ -268,8 +269,8 @@ def ocp_models(level):
 
 
 def test_adhesion_constraint_lengthens_the_minimum_time(ocp_models, loco):
-    free = minimum_time(ocp_models["off"], None)
-    wet = minimum_time(ocp_models["wet"], WET)
+    free = minimum_time(ocp_models["off"])
+    wet = minimum_time(ocp_models["wet"], lambda ocp: adhesion_limit(ocp, WET))
     model = ocp_models["wet"]
     assert wet.time_s[-1] > free.time_s[-1] * 1.02
     force, _ = (np.array(a) for a in model.driven_axles(wet.states, model.p0))
