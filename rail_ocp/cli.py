@@ -325,15 +325,32 @@ FidelityOpt = Annotated[
 ]
 
 
+AdhesionOpt = Annotated[
+    str,
+    typer.Option(
+        "--adhesion",
+        help=_h(
+            "Wheel-rail adhesion: dry (Curtius-Kniffler, where the train file has [adhesion]), "
+            "wet (times its wet_rail_factor) or off."
+        ),
+    ),
+]
+
+
 def _model(
-    route: str, train: str, wagons: int | None = None, load: str | None = None, fidelity: str = "multibody"
+    route: str,
+    train: str,
+    wagons: int | None = None,
+    load: str | None = None,
+    fidelity: str = "multibody",
+    adhesion: str = "dry",
 ) -> Any:
     from rail_ocp.model.train_model import ModelOptions, TrainModel
     from rail_ocp.scenario import load_route
     from rail_ocp.scenario.consist import load_consist
 
     # Yaw states only where bodies turn relative to each other; otherwise yaw = track heading.
-    options = ModelOptions(yaw=fidelity == "multibody")
+    options = ModelOptions(yaw=fidelity == "multibody", adhesion=adhesion)
     return TrainModel(
         load_consist(train, wagons=wagons, load=load, fidelity=fidelity), load_route(route), options
     )
@@ -434,6 +451,7 @@ def forward(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
+    adhesion: AdhesionOpt = "dry",
     voltage: Annotated[
         float,
         _checked("--voltage", "-V", help="Constant track voltage [V].", lo=-1e6, hi=1e6),
@@ -449,7 +467,7 @@ def forward(
 
     _setup_logging(quiet)
     with _results(out, "forward_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
         if not lo <= voltage <= hi:
             raise SettingsError(f"--voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
@@ -466,6 +484,7 @@ def feedback(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
+    adhesion: AdhesionOpt = "dry",
     gain: GainOpt = 500.0,
     sigma: SigmaOpt = 8.0,
     v_des: VdesOpt = None,
@@ -488,7 +507,7 @@ def feedback(
         gain_V_per_mps=gain, clip=clip, reference=_reference(sigma, v_des, profile, tracking)
     )
     with _results(out, "feedback_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         _check_size(model, dt, v_des)
         sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
         extra = _loop_checks(model, sol, gain)
@@ -707,6 +726,7 @@ def eco(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "point",
+    adhesion: AdhesionOpt = "dry",
     interval: Annotated[
         float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
     ] = 0.5,
@@ -724,7 +744,7 @@ def eco(
     if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
         raise SettingsError("give exactly one of --trip-time, --time-reserve or --minimum-time")
     with _results(out, "eco_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         result = solve_eco(
             model,
             EcoSettings(interval_s=interval),

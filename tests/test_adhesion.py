@@ -285,3 +285,33 @@ def test_adhesion_constraint_lengthens_the_minimum_time(ocp_models, loco):
     assert (
         force_free / (WET * mu_dry(free.states[model.slices()["v"]][model.ref]) * 20_000.0 * G_MPS2)
     ).max() > 1.2
+
+
+# ------------------------------------------------------------------ command line
+
+
+def test_cli_adhesion_option_reaches_the_model(tmp_path, loco):
+    import json
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from rail_ocp.cli import app
+
+    climb = route_file(tmp_path, "climb", 0.03, 1500.0)
+    times = {}
+    for condition in ("wet", "off"):
+        out = tmp_path / condition
+        args = ["forward", "--route", climb, "--train", FREIGHT, "--wagons", "5", "--fidelity", "vehicle",
+                "--voltage", "700", "--adhesion", condition, "-q", "--out", str(out)]  # fmt: skip
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 0, result.output
+        times[condition] = json.loads((out / "forward_summary.json").read_text())["journey_time_s"]
+        frame = pd.read_csv(out / "forward.csv")
+        limit = WET * mu_dry(frame["speed_mps"].to_numpy()) * loco["mass_kg"] * G_MPS2
+        within = bool(np.all(frame["tractive_force_N"].to_numpy() <= limit * (1 + 1e-6)))
+        assert within == (condition == "wet")
+    assert times["wet"] > 2.0 * times["off"]  # 700 V on wet rail: 236 kN at most, not MN
+    result = CliRunner().invoke(app, ["forward", "--train", FREIGHT, "--adhesion", "icy", "-q"])
+    assert result.exit_code == 1
+    assert "adhesion must be one of dry, wet, off" in result.output
