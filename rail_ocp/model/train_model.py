@@ -89,8 +89,9 @@ def saturate(force_N: ca.SX, limit_N: ca.SX, knee: float = ADHESION_KNEE) -> ca.
     beyond that ``sign(F) (k L + (1 - k) L tanh((|F| - k L) / ((1 - k) L)))``.
 
     Twice continuously differentiable (value, slope 1 and curvature 0 meet at the knee),
-    exact below the knee, never above the limit and tending to it as ``|F|`` grows: 99.9 %
-    of it once ``|F|`` exceeds it by 3.3 (1 - k) L. A symmetric tanh saturation
+    exact below the knee, never above the limit and tending to it as ``|F|`` grows: at
+    ``|F| = L`` it transmits ``(1 - 0.24 (1 - k)) L`` (99.76 % for k = 0.99), and ``L`` to
+    rounding once ``|F|`` exceeds ``L`` by ``20 (1 - k) L``. A symmetric tanh saturation
     ``L tanh(F / L)`` would be smooth too, but 7.6 % short of ``F`` at half the limit.
     """
     knee_N = knee * limit_N
@@ -388,9 +389,13 @@ class TrainModel:
             force[j] -= f_brake
 
         coupler_force = [f for link, f in zip(t.links, link_force, strict=True) if link.kind == "coupler"]
+        #: ``(x, p) -> coupler_forces_N``: the spring-damper force (tension positive) of every
+        #: ``kind == "coupler"`` link, Eqs. (2)-(3), in the order of ``train.links``
         self.coupler_forces = ca.Function(
             "coupler_forces", [x, self.p], [ca.vertcat(*coupler_force)], ["x", "p"], ["coupler_forces_N"]
         )
+        #: ``(x, p) -> (force_N, dry_limit_N)``: every driven wheelset's motor force, Eq. (7),
+        #: before adhesion, and its dry-rail adhesion limit ``mu(v) m_axle g``, motor by motor
         self.driven_axles = ca.Function(
             "driven_axles",
             [x, self.p],
