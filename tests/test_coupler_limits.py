@@ -9,7 +9,7 @@ from test_adhesion import FREIGHT, minimum_time
 
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.train_model import ModelOptions, TrainModel
-from rail_ocp.ocp.limits import coupler_limit, max_coupler_force_N
+from rail_ocp.ocp.limits import coupler_limit, max_coupler_force_N, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.scenario import load_route, load_train
 from rail_ocp.scenario.consist import load_consist
@@ -70,9 +70,23 @@ def test_a_coupler_limit_below_the_peak_binds_and_costs_time(level):
     limit = 0.7 * peak_free
     held = minimum_time(model, lambda ocp: coupler_limit(ocp, limit))
     forces = coupler_force_N(model, held.states)
-    assert forces.shape[0] == 2
+    assert model.coupler_names == ["coupler_loco_wagon1", "coupler_wagon1_wagon2"]
     assert np.abs(forces).max() == pytest.approx(limit, rel=1e-3)
     assert np.abs(forces).max() <= limit * (1 + 1e-6)
     # the model's own helper gives the same forces
     assert np.allclose(np.array(model.coupler_forces(held.states, model.p0)), forces, rtol=1e-9, atol=1e-6)
     assert held.time_s[-1] > free.time_s[-1] * 1.01
+
+
+def test_train_limits_applies_what_the_train_and_model_have(level):
+    train = load_consist(FREIGHT, wagons=2, fidelity="vehicle")
+    wet = TrainOcp(TrainModel(train, level, ModelOptions(yaw=False, adhesion="wet")))
+    assert train_limits(wet) == {"adhesion_factor": 0.7, "max_coupler_force_N": 850_000.0, "couplers": 2}
+    # six driven axles and two couplers (each within -limit..limit), the brake share
+    assert len(wet.constraints) == 6 + 2 + 1
+    off = TrainOcp(TrainModel(train, level, ModelOptions(yaw=False, adhesion="off")))
+    assert train_limits(off, 4e5) == {"adhesion_factor": None, "max_coupler_force_N": 4e5, "couplers": 2}
+    assert len(off.constraints) == 2
+    gondola = TrainOcp(TrainModel(load_train("br232_gondola"), load_route("test"), ModelOptions(yaw=False)))
+    assert train_limits(gondola) == {"adhesion_factor": None, "max_coupler_force_N": None, "couplers": 0}
+    assert gondola.constraints == []

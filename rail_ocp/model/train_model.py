@@ -300,6 +300,11 @@ class TrainModel:
         brake = 0.1 * self.train.brake_max_force_N
         return Compiled(self.ode_for_cvodes, [x, np.array(u), np.array(brake), self.p0])
 
+    @cached_property
+    def coupler_names(self) -> list[str]:
+        """Name of every coupler, in the order of :attr:`coupler_forces`' output."""
+        return [link.name for link in self.train.links if link.kind == "coupler"]
+
     @property
     def nx(self) -> int:
         """Number of states."""

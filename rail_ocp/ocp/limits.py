@@ -8,6 +8,7 @@ transcription. Each function adds inequalities to a declaration, in its symbols
     ocp = TrainOcp(model)
     adhesion_limit(ocp, factor=1.0)          # dry rail (Curtius-Kniffler)
     coupler_limit(ocp)                       # the train file's [coupler] max_force_N
+    train_limits(ocp)                        # both, as far as the train and model have them
 
 The adhesion constraint keeps every force at or below ``ADHESION_KNEE`` of the limit, where
 the simulation's saturation (:func:`rail_ocp.model.train_model.saturate`) is the identity:
@@ -26,7 +27,7 @@ from rail_ocp.model.train_model import ADHESION_KNEE, curtius_kniffler
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.scenario.types import Train
 
-__all__ = ["adhesion_limit", "coupler_limit", "max_coupler_force_N"]
+__all__ = ["adhesion_limit", "coupler_limit", "max_coupler_force_N", "train_limits"]
 
 log = logging.getLogger(__name__)
 
@@ -117,3 +118,31 @@ def coupler_limit(ocp: TrainOcp, max_force_N: float | None = None) -> int:
     if forces_N.numel() == 0:
         log.info("no couplers in train %r: the coupler limit has nothing to constrain", ocp.model.train.name)
     return int(forces_N.numel())
+
+
+def train_limits(ocp: TrainOcp, max_force_N: float | None = None) -> dict[str, float | int | None]:
+    """The limits the declaration's train has: the adhesion limit where its model has one
+    (``model.adhesion_factor``, from ``ModelOptions.adhesion`` and the file's ``[adhesion]``),
+    and the coupler limit where the train has couplers and a limit (``max_force_N``, else
+    the file's).
+
+    Returns
+    -------
+    dict
+        ``adhesion_factor`` (``None``: no adhesion limit), ``max_coupler_force_N``
+        (``None``: none applied) and ``couplers`` (how many are constrained), for a summary.
+    """
+    model = ocp.model
+    factor = model.adhesion_factor
+    if factor is not None:
+        adhesion_limit(ocp, factor)
+    couplers = sum(1 for link in model.train.links if link.kind == "coupler")
+    limit_N = None
+    if couplers and (max_force_N is not None or model.train.max_coupler_force_N is not None):
+        limit_N = max_coupler_force_N(model.train, max_force_N)
+        coupler_limit(ocp, limit_N)
+    return {
+        "adhesion_factor": factor,
+        "max_coupler_force_N": limit_N,
+        "couplers": couplers if limit_N is not None else 0,
+    }
