@@ -62,12 +62,12 @@ def loco():
     }
 
 
-def rail_force_N(model: TrainModel, x: np.ndarray, voltage_V: float) -> float:
+def rail_force_N(model: TrainModel, x: np.ndarray, voltage_V: float, brake_N: float = 0.0) -> float:
     """The force the rails transmit to the whole train on level track: the sum of every
     body's mass times its acceleration (the couplers cancel) plus the Davis resistance,
     written out here from the vehicles' coefficients."""
     sl = model.slices()
-    accel = np.array(model.ode_with_brake(x, voltage_V, 0.0, model.p0)).ravel()[sl["v"]]
+    accel = np.array(model.ode_with_brake(x, voltage_V, brake_N, model.p0)).ravel()[sl["v"]]
     masses = np.array([b.mass_kg for b in model.train.bodies])
     v = x[sl["v"]]
     davis = 0.0
@@ -86,7 +86,7 @@ def test_curtius_kniffler_at_rest_is_the_stated_value():
     assert mu_dry(0.0) == pytest.approx(0.3315, abs=5e-5)  # the issue's 7.5/44 + 0.161
 
 
-@pytest.mark.parametrize("fidelity", ["point", "vehicle"])
+@pytest.mark.parametrize("fidelity", ["point", "vehicle", "multibody"])
 @pytest.mark.parametrize(("condition", "factor"), [("dry", 1.0), ("wet", WET)])
 @pytest.mark.parametrize("voltage_V", [700.0, 10.0])
 def test_starting_force_is_the_smaller_of_motor_and_adhesion(
@@ -119,6 +119,21 @@ def test_force_at_speed_follows_the_law(level, loco, speed_mps, condition):
     factor = 1.0 if condition == "dry" else WET
     expected = factor * mu_dry(speed_mps) * loco["mass_kg"] * G_MPS2
     assert rail_force_N(model, x, 0.0) == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("condition", ["dry", "wet"])
+def test_friction_brake_is_limited_by_the_whole_train_weight(level, condition):
+    # Every body's brake share within mu(v) times its weight: a demand of three times the
+    # whole train's adhesion at 10 m/s transmits that adhesion (tanh(v / v_s) = 1 there),
+    # a demand of half of it is transmitted whole.
+    train = load_consist(FREIGHT, wagons=2, fidelity="vehicle")
+    model = TrainModel(train, level, ModelOptions(yaw=False, adhesion=condition))
+    x = model.initial_state()
+    x[model.slices()["v"]] = 10.0
+    factor = 1.0 if condition == "dry" else WET
+    adhesion_N = factor * mu_dry(10.0) * sum(b.mass_kg for b in train.bodies) * G_MPS2
+    assert rail_force_N(model, x, 0.0, 3.0 * adhesion_N) == pytest.approx(-adhesion_N, rel=1e-9)
+    assert rail_force_N(model, x, 0.0, 0.5 * adhesion_N) == pytest.approx(-0.5 * adhesion_N, rel=1e-9)
 
 
 def test_without_adhesion_the_motor_force_is_transmitted(level, loco):
