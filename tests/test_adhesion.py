@@ -189,7 +189,7 @@ def test_adhesion_table_is_validated(tmp_path):
 @pytest.fixture(scope="module")
 def climb(tmp_path_factory):
     """Wet rail on a 3 % climb from rest: the locomotive and 5 loaded wagons (570 t) need
-    176 kN, the wet adhesion is 273 kN at rest and 236 kN at 10 m/s, the motors' current
+    176 kN, the wet adhesion is 273 kN at rest and 210 kN at 10 m/s, the motors' current
     limit alone (feedback) gives 340 kN and 700 V (forward) meganewtons."""
     path = route_file(tmp_path_factory.mktemp("climb"), "climb", 0.03, 1500.0)
     train = load_consist(FREIGHT, wagons=5, fidelity="vehicle")
@@ -326,7 +326,7 @@ def test_cli_adhesion_option_reaches_the_model(tmp_path, loco):
         limit = WET * mu_dry(frame["speed_mps"].to_numpy()) * loco["mass_kg"] * G_MPS2
         within = bool(np.all(frame["tractive_force_N"].to_numpy() <= limit * (1 + 1e-6)))
         assert within == (condition == "wet")
-    assert times["wet"] > 2.0 * times["off"]  # 700 V on wet rail: 236 kN at most, not MN
+    assert times["wet"] > 2.0 * times["off"]  # 700 V on wet rail: at most 273 kN, not MN
     result = CliRunner().invoke(app, ["forward", "--train", FREIGHT, "--adhesion", "icy", "-q"])
     assert result.exit_code == 1
     assert "adhesion must be one of dry, wet, off" in result.output
