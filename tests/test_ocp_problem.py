@@ -72,7 +72,7 @@ def test_minimum_time_is_the_flat_out_run(yaw_free_model, flat_out):
 
 def test_declarations_that_cannot_be_transcribed_say_so(model, yaw_free_model):
     with pytest.raises(SettingsError, match="distance"):
-        TrainOcp(yaw_free_model, independent="distance")
+        TrainOcp(yaw_free_model, independent="space")
     with pytest.raises(SettingsError, match="yaw"):
         TrainOcp(model)  # the paper's model has yaw states
     ocp = TrainOcp(yaw_free_model)

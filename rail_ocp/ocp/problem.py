@@ -12,9 +12,23 @@ In the spirit of rockit, smaller and specific to trains::
 The states are the model's (yaw-free: nothing longitudinal depends on yaw); the controls are
 the track voltage and, where the train has brakes, the friction brake force. Expressions are
 CasADi SX in the declaration's symbols (``x``, ``voltage_V``, ``brake_N``, ``t_s``, ``p``)
-and the helpers built from them (``speed_mps``, ``front_m``, ``power_W``, ...). The
-independent variable is time; :mod:`rail_ocp.ocp.transcription` turns a declaration into
-one NLP.
+and the helpers built from them (``speed_mps``, ``front_m``, ``power_W``, ...).
+:mod:`rail_ocp.ocp.transcription` turns a declaration into one NLP.
+
+The independent variable is time (``TrainOcp(model)``) or a pseudo-distance ``sigma``
+along the track (``TrainOcp(model, independent="distance")``), in metres, with
+
+    dt / dsigma = 1 / w(v),    w(v) = sqrt(v^2 + v_eps^2)
+
+(``v`` the reference body's speed, ``v_eps`` = ``rest_speed_mps``). It is an exact change
+of the independent variable: the states obey ``dx/dsigma = f(x, u) / w``, a cost
+``integral(L dt)`` is ``integral(L / w dsigma)``, path constraints are unchanged. Where the
+train runs (``v >> v_eps``), sigma is the distance run, so the grid's nodes sit at nearly
+fixed chainages (speed limits, gradients and the optimum's switches fall where the grid
+is); at rest sigma advances as ``v_eps t``, so starting from and stopping at rest are
+regular (a pure distance formulation has ``dt/ds = 1/v``, singular at both ends). Time
+becomes one more state, ``t_s`` in the stage functions is that state, and the events'
+time windows constrain it at their node.
 """
 
 from __future__ import annotations
@@ -91,21 +105,24 @@ class TrainOcp:
     model
         The train on its route, without yaw states (``ModelOptions(yaw=False)``).
     independent
-        ``"time"``; ``"distance"`` is declared for problems posed along the track and not
-        transcribed yet.
+        ``"time"``, or ``"distance"``: the pseudo-distance ``sigma`` of the module
+        docstring (the grid's intervals are then metres of sigma, the horizon's factor a
+        length factor, and the problem's time a state).
+    rest_speed_mps
+        ``v_eps`` of ``w(v) = sqrt(v^2 + v_eps^2)`` in distance mode: below this speed
+        sigma advances with time rather than with distance.
     """
 
-    def __init__(self, model: TrainModel, independent: str = "time") -> None:
-        if independent == "distance":
-            raise SettingsError(
-                "independent variable 'distance' is not implemented: declare the problem in time"
-            )
-        if independent != "time":
+    def __init__(self, model: TrainModel, independent: str = "time", rest_speed_mps: float = 1.0) -> None:
+        if not (rest_speed_mps > 0 and np.isfinite(rest_speed_mps)):
+            raise SettingsError(f"rest_speed_mps must be a positive number, got {rest_speed_mps}")
+        if independent not in ("time", "distance"):
             raise SettingsError(f"independent variable must be 'time' or 'distance', got {independent!r}")
         if model.options.yaw:
             raise SettingsError("an optimal-control problem is declared on the model without yaw states")
         self.model = model
         self.independent = independent
+        self.rest_speed_mps = float(rest_speed_mps)
         train = model.train
         sl = model.slices()
         self.x = ca.SX.sym("x", model.nx)
@@ -138,6 +155,8 @@ class TrainOcp:
         self.initial_state = np.asarray(model.initial_state(), dtype=float)
         self.final_time_factor: tuple[float, float] = (1.0, 1.0)
         self.state_scale = np.ones(model.nx)
+        #: the time state's unit in distance mode
+        self.time_scale_s = 10.0
 
     # ------------------------------------------------------------ objective
     def integral(self, integrand: ca.SX | float, scale: float = 1.0) -> CostTerm:
@@ -213,9 +232,15 @@ class TrainOcp:
         self.initial_state = np.asarray(state, dtype=float).copy()
 
     # ------------------------------------------------------------ time and scaling
+    @property
+    def in_distance(self) -> bool:
+        """Whether the independent variable is the pseudo-distance sigma."""
+        return self.independent == "distance"
+
     def free_final_time(self, factor_bounds: tuple[float, float] = (0.05, 20.0)) -> None:
-        """Let the horizon's duration vary between the given multiples of its nominal
-        length (the intervals' count times their length)."""
+        """Let the horizon's duration (in distance mode: its length in sigma) vary between
+        the given multiples of its nominal length (the intervals' count times their
+        length)."""
         lo, hi = factor_bounds
         if not 0 < lo <= hi:
             raise SettingsError(f"time factor bounds must satisfy 0 < lower <= upper, got {factor_bounds}")
@@ -240,8 +265,10 @@ class TrainOcp:
     def scale_states_like(self, solution: Solution) -> None:
         """Scale every state by its largest magnitude along a trajectory (a warm start), with
         floors, so that deflections (1e-4 m on the G-scale train, 1e-2 m full scale),
-        currents and chainages are all of order one in the NLP."""
+        currents and chainages are all of order one in the NLP. The time state (distance
+        mode) is scaled like the chainage, in units of at most 100 s."""
         self.scale_states(state_scales(self.model, solution))
+        self.time_scale_s = min(max(1.0, float(solution.time_s[-1])), 100.0)
 
     def copy(self) -> TrainOcp:
         """An independent copy (events, costs and bounds its own)."""

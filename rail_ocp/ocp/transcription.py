@@ -14,6 +14,14 @@
   depend on time (references by position).
 * States are scaled by the declaration's state scales, the voltage by the width of its
   bounds, the brake by its limit.
+* A problem posed along the track (``TrainOcp(model, independent="distance")``) has the
+  same grid in the pseudo-distance sigma (metres; :mod:`rail_ocp.ocp.problem`): the
+  intervals' nominal length ``h`` is in metres, the segments' factors are length factors,
+  every residual and stage cost is divided by ``w(v) = sqrt(v^2 + v_eps^2)``, and time is
+  one more row of the state matrix (the last, scaled by the declaration's time scale),
+  with ``dt/dsigma = 1 / w``, starting at 0 at the window's start. An event's time window
+  constrains that row at its node, and a stage function's ``t_s`` is the window's start
+  plus it (exact, with any number of segments).
 
 This module is the package's one caller of ``nlpsol``. A :class:`Transcription` is built
 once for a horizon of ``N`` intervals and solved many times (the windows): its bounds are a
@@ -72,10 +80,11 @@ class Bounds:
 class NlpResult:
     """One solve's optimum, unscaled.
 
-    ``states`` at every collocation point and at the end (nx by ``N d + 1``), the
-    interval ends' times from the horizon's start (``N + 1``), the voltage per interval
-    (``N``, or ``N + 1`` interval ends if continuous), the brake per interval (or
-    ``None``), the time factors of the segments.
+    ``states`` at every collocation point and at the end (the model's nx by ``N d + 1``),
+    the interval ends' times from the horizon's start (``N + 1``), the voltage per
+    interval (``N``, or ``N + 1`` interval ends if continuous), the brake per interval (or
+    ``None``), the time (or, in distance mode, length) factors of the segments, and the
+    time of every state column from the horizon's start (``N d + 1``).
     """
 
     states: np.ndarray
@@ -86,6 +95,7 @@ class NlpResult:
     objective: float
     iterations: int
     status: str
+    column_time_s: np.ndarray | None = None
 
 
 class _Progress(ca.Callback):
@@ -214,10 +224,16 @@ class Transcription:
         self.problem = problem = problem.copy()
         self.p = np.asarray(p, dtype=float)
         model = problem.model
-        self.nx, self.d, self.h, self.n_int = model.nx, degree, float(interval_s), int(n_intervals)
+        #: in distance mode, the last row of the state matrix is the time
+        self.distance = problem.in_distance
+        self.nx_model = model.nx
+        self.nx = model.nx + (1 if self.distance else 0)
+        self.d, self.h, self.n_int = degree, float(interval_s), int(n_intervals)
         self.continuous = voltage_profile == "continuous"
         self.braked = problem.braked
-        self.scale = problem.state_scale
+        self.scale = (
+            np.append(problem.state_scale, problem.time_scale_s) if self.distance else problem.state_scale
+        )
         self.v_scale, self.b_scale = problem.voltage_scale_V, problem.brake_scale_N
         # events at the end first, then those that cut the grid, in the order of their nodes
         self.events = sorted(
@@ -230,9 +246,9 @@ class Transcription:
         self.tau, c_mat, b_vec = collocation_coefficients(degree)
         self.t_grid = self.h * np.arange(self.n_int)
         t_col = (self.t_grid[:, None] + self.h * self.tau[None, 1:]).ravel()
-        #: every state column's local time at time factor 1
+        #: every state column's local time (distance mode: sigma) at factor 1
         self.t_points = np.concatenate([[0.0], t_col])
-        #: every voltage's local time at time factor 1 (interval ends, or midpoints)
+        #: every voltage's local time (sigma) at factor 1 (interval ends, or midpoints)
         self.t_voltage = self.h * np.arange(self.layout.nv) if self.continuous else self.t_grid + 0.5 * self.h
         finish_body, _ = finish_point(model)
         self.finish_body = finish_body
@@ -290,24 +306,34 @@ class Transcription:
         brake_k = self.b_scale * wk[nzk + nvk] if self.braked else ca.SX(0)
         hk = h * wk[-1]  # the interval's length
         cols = [zk[:, j] * scale for j in range(d + 1)]
+        nxm = self.nx_model
         residuals, inequalities = [], []
         taylor_residuals, taylor_syms, taylor_values = [], [], []
         cost = [ca.SX(0)] * n_costs
         for j in range(1, d + 1):
-            t_j = t_w + wk[-1] * k_h + tau[j] * hk
+            x_j = cols[j][:nxm]
+            if self.distance:
+                t_j = t_w + cols[j][nxm]
+                # dt/dsigma = 1 / w(v): every rate along sigma is the rate in time over w
+                per_w = 1.0 / ca.sqrt(x_j[pr.speed_index] ** 2 + pr.rest_speed_mps**2)
+            else:
+                t_j = t_w + wk[-1] * k_h + tau[j] * hk
+                per_w = ca.SX(1.0)
             volt = self.v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if self.continuous else vk[0])
             slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
-            f_j = model.ode_with_brake(cols[j], volt, brake_k, ps)
-            residuals.append((slope - hk * f_j) / scale)
-            # the same residual for the derivatives, one table call per body (see profiles_taylor)
-            prof_j, syms_j, values_j = model.geometry.profiles_taylor(model.body_positions_expr(cols[j]))
-            f_j_taylor = model.ode_given_profile(cols[j], volt, brake_k, ps, prof_j)
-            taylor_residuals.append((slope - hk * f_j_taylor) / scale)
+            f_j = model.ode_with_brake(x_j, volt, brake_k, ps)
+            # the same rates for the derivatives, one table call per body (see profiles_taylor)
+            prof_j, syms_j, values_j = model.geometry.profiles_taylor(model.body_positions_expr(x_j))
+            f_j_taylor = model.ode_given_profile(x_j, volt, brake_k, ps, prof_j)
+            if self.distance:
+                f_j, f_j_taylor = ca.vertcat(f_j, 1.0), ca.vertcat(f_j_taylor, 1.0)
+            residuals.append((slope - hk * per_w * f_j) / scale)
+            taylor_residuals.append((slope - hk * per_w * f_j_taylor) / scale)
             taylor_syms.append(syms_j)
             taylor_values.append(values_j)
-            integrands, paths = stage(cols[j], volt, brake_k, t_j, ps)
+            integrands, paths = stage(x_j, volt, brake_k, t_j, ps)
             for c in range(n_costs):
-                cost[c] = cost[c] + b_vec[j - 1] * hk * integrands[c]
+                cost[c] = cost[c] + b_vec[j - 1] * hk * per_w * integrands[c]
             if paths.numel():
                 inequalities.append(paths)
         n_eq = nx * d
@@ -414,8 +440,10 @@ class Transcription:
             col = self._node_column(event.after_intervals)
             x_node = w[nx * col : nx * (col + 1)] * scale
             body = self.finish_body if event.body is None else event.body
-            rows.append((positions(x_node)[body] - targets[n]) / scale[0])
-            if event.time_s is not None:
+            rows.append((positions(x_node[: self.nx_model])[body] - targets[n]) / scale[0])
+            if event.time_s is not None and self.distance:
+                times.append((t_off + x_node[-1]) / scale[-1])
+            elif event.time_s is not None:
                 k = self.n_int if event.after_intervals is None else event.after_intervals
                 n_seg = int(np.searchsorted(lay.segment_ends, k)) + 1
                 times.append(
@@ -451,12 +479,12 @@ class Transcription:
             lo, hi = pr.bounds["current_A"]
             z_lb[rows, 1:] = np.maximum(z_lb[rows, 1:], lo / self.scale[rows, None])
             z_ub[rows, 1:] = np.minimum(z_ub[rows, 1:], hi / self.scale[rows, None])
-        lbw[: self.nx] = ubw[: self.nx] = pr.initial_state / self.scale
+        lbw[: self.nx] = ubw[: self.nx] = self._initial_column(pr.initial_state)
         lbg = [np.tile(np.concatenate([np.zeros(n_eq), np.full(n_res - n_eq, -np.inf)]), self.n_int)]
         ubg = [np.zeros(n_res * self.n_int)]
         lbg.append(np.zeros(len(self.events)))
         ubg.append(np.array([np.inf if e.passed else 0.0 for e in self.events]))
-        duration = self.n_int * self.h
+        duration = self.scale[-1] if self.distance else self.n_int * self.h
         windows = [e.time_s for e in self.events if e.time_s is not None]
         lbg.append(np.array([lo / duration for lo, _ in windows]))
         ubg.append(np.array([hi / duration for _, hi in windows]))
@@ -468,6 +496,14 @@ class Transcription:
         for a in (out.lbw, out.ubw, out.lbg, out.ubg):
             a.setflags(write=False)
         return out
+
+    def _initial_column(self, state: np.ndarray) -> np.ndarray:
+        """The scaled first column of the state matrix for a model state (distance mode:
+        with the time 0 of the window's start)."""
+        state = np.asarray(state, dtype=float)
+        if self.distance and state.shape == (self.nx_model,):
+            state = np.append(state, 0.0)
+        return state / self.scale
 
     # ------------------------------------------------------------------ solving
     @property
@@ -492,7 +528,7 @@ class Transcription:
         lbw, ubw = self._template.lbw.copy(), self._template.ubw.copy()
         lbg, ubg = self._template.lbg.copy(), self._template.ubg.copy()
         if initial_state is not None:
-            lbw[: self.nx] = ubw[: self.nx] = np.asarray(initial_state) / self.scale
+            lbw[: self.nx] = ubw[: self.nx] = self._initial_column(initial_state)
         if time_factors is not None:
             first = self.layout.nz + self.layout.nv + self.layout.nb
             for n, (lo, hi) in enumerate(time_factors):
@@ -503,10 +539,21 @@ class Transcription:
         return Bounds(lbw, ubw, lbg, ubg)
 
     def guess(
-        self, states: np.ndarray, voltage_V: np.ndarray, brake_N: np.ndarray | None, time_factors: np.ndarray
+        self,
+        states: np.ndarray,
+        voltage_V: np.ndarray,
+        brake_N: np.ndarray | None,
+        time_factors: np.ndarray,
+        time_s: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The NLP's variables of a guess (unscaled states at every column, the voltages,
-        the brake per interval, the segments' time factors)."""
+        """The NLP's variables of a guess (the model's unscaled states at every column,
+        the voltages, the brake per interval, the segments' time or length factors; in
+        distance mode also ``time_s``, the time of every column from the horizon's start)."""
+        states = np.asarray(states, dtype=float)
+        if self.distance:
+            if time_s is None:
+                raise InverseError("a guess in distance mode needs the time of every state column")
+            states = np.vstack([states[: self.nx_model], np.asarray(time_s, dtype=float)[None, :]])
         parts = [(states / self.scale[:, None]).ravel(order="F"), np.asarray(voltage_V) / self.v_scale]
         if self.braked:
             parts.append(np.zeros(self.layout.nb) if brake_N is None else np.asarray(brake_N) / self.b_scale)
@@ -556,16 +603,25 @@ class Transcription:
         v = wopt[lay.nz : lay.nz + lay.nv] * self.v_scale
         b = wopt[lay.nz + lay.nv : lay.nz + lay.nv + lay.nb] * self.b_scale if self.braked else None
         factors = wopt[lay.nz + lay.nv + lay.nb :]
-        h_k = self.h * factors[self.interval_factor_index]
+        if self.distance:
+            column_time_s = z[-1] - z[-1, 0]
+            z = z[: self.nx_model]
+            ends_s = column_time_s[:: self.d]
+        else:
+            h_k = self.h * factors[self.interval_factor_index]
+            ends_s = np.concatenate([[0.0], np.cumsum(h_k)])
+            inner = ends_s[:-1, None] + h_k[:, None] * self.tau[None, 1:]
+            column_time_s = np.concatenate([[0.0], inner.ravel()])
         return NlpResult(
             states=z,
-            time_s=np.concatenate([[0.0], np.cumsum(h_k)]),
+            time_s=ends_s,
             voltage_V=v,
             brake_N=b,
             time_factors=factors,
             objective=float(sol["f"]),
             iterations=int(st["iter_count"]),
             status=st["return_status"],
+            column_time_s=column_time_s,
         )
 
 
