@@ -29,7 +29,7 @@ import itertools
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -40,8 +40,9 @@ from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.transcription import NlpResult, transcribe
+from rail_ocp.ocp.transcription import collocation_coefficients as _collocation
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
-from rail_ocp.simulate.integrate import IntegratorSettings, finish_point, simulate_voltage_history
+from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, finish_point
 
 __all__ = [
     "EcoResult",
@@ -68,11 +69,18 @@ class EcoSettings:
 
     Attributes
     ----------
+    independent
+        ``"distance"``: the problems are posed along the track (the pseudo-distance of
+        :mod:`rail_ocp.ocp.problem`), on intervals of ``interval_m``; ``"time"``: in time,
+        on intervals of ``interval_s`` (slow and less accurate: kept as the baseline).
+    interval_m
+        Nominal length of a collocation interval along the track, in metres of sigma.
     interval_s
-        Nominal length of a collocation interval (the trip time divides into intervals of
-        about this length).
+        In time mode, the nominal duration of an interval.
     degree
         Radau points per interval.
+    rest_speed_mps
+        ``v_eps`` of the pseudo-distance: below it, sigma advances with time.
     limit_width_m
         Width of the smoothed steps of the speed limit (each completed before a lower limit
         begins, begun after the train has passed a higher one's start).
@@ -80,8 +88,12 @@ class EcoSettings:
         Ipopt's settings.
     """
 
+    independent: Literal["distance", "time"] = "time"
+    interval_m: PositiveFloat = 50.0
     interval_s: PositiveFloat = 0.5
     degree: PositiveInt = 3
+    rest_speed_mps: PositiveFloat = 1.0
+    controls: Literal["pointwise", "piecewise_constant"] = "pointwise"
     limit_width_m: PositiveFloat = 20.0
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
@@ -117,7 +129,7 @@ def _smooth_min(a: ca.SX, b: ca.SX, width: float) -> ca.SX:
     return 0.5 * (a + b - ca.sqrt((a - b) ** 2 + width**2))
 
 
-def energy_terms(ocp: TrainOcp) -> dict[str, ca.SX]:
+def energy_terms(ocp: TrainOcp, smooth_W: float = SMOOTH_MIN_W) -> dict[str, ca.SX]:
     """The power flows of the declaration's train, in watts.
 
     ``drawn_W``: electrical power drawn from the supply for traction, ``V i / eta_t``;
@@ -125,7 +137,8 @@ def energy_terms(ocp: TrainOcp) -> dict[str, ca.SX]:
     4-7); ``brake_W``: the whole brake's power ``B v``; ``regen_brake_W``: the regenerative
     brake's share of it, ``min(B v, F_reg v, P_reg)`` smoothed from below; ``regen_W``: the
     electrical power returned, ``eta_b`` times that. The friction brake dissipates
-    ``brake_W - regen_brake_W``.
+    ``brake_W - regen_brake_W``. ``smooth_W``: the smooth minimum's width (0: the exact
+    minimum, for evaluation).
     """
     train = ocp.model.train
     lim = train.limits
@@ -136,7 +149,7 @@ def energy_terms(ocp: TrainOcp) -> dict[str, ca.SX]:
     brake_W = ocp.brake_N * v if ocp.braked else ca.SX(0)
     if lim is not None and ocp.braked and lim.regen_force_max_N > 0:
         regen_brake_W = _smooth_min(
-            _smooth_min(brake_W, lim.regen_force_max_N * v, SMOOTH_MIN_W), lim.regen_power_max_W, SMOOTH_MIN_W
+            _smooth_min(brake_W, lim.regen_force_max_N * v, smooth_W), lim.regen_power_max_W, smooth_W
         )
     else:
         regen_brake_W = ca.SX(0)
@@ -164,6 +177,11 @@ def _common(ocp: TrainOcp, settings: EcoSettings) -> None:
         accel = model.ode_with_brake(ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p)[ocp.speed_index]
         ocp.subject_to(accel, upper=lim.acceleration_max_mps2, scale=lim.acceleration_max_mps2)
     ocp.free_final_time((0.3, 3.0))
+    if ocp.in_distance and len(train.motors) == 1 and train.current_max_A is not None:
+        # the control is the voltage over the back-emf: it sets the current, so the force
+        # does not fall as the speed rises across an interval (a force-controlled train)
+        pt = PointTrain.of(model)
+        ocp.drive_voltage(pt.emf_V_per_mps * ocp.speed_mps, pt.resistance_ohm * train.current_max_A)
 
 
 STOP_SPEED_MPS = 0.1
@@ -180,11 +198,32 @@ def _finish(ocp: TrainOcp, trip_time_s: float | None) -> None:
     ocp.at_position(finish_m, passed=False, time_s=window, speed_mps=(0.0, STOP_SPEED_MPS), body=body)
 
 
+def _declaration(model: TrainModel, settings: EcoSettings) -> TrainOcp:
+    return TrainOcp(model, settings.independent, settings.rest_speed_mps)
+
+
 def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, scale_J: float) -> TrainOcp:
-    """The energy-optimal problem: least net energy, at the finish at rest by ``trip_time_s``."""
-    ocp = TrainOcp(model)
-    terms = energy_terms(ocp)
-    ocp.minimize(ocp.integral(terms["drawn_W"] - terms["regen_W"], scale_J))
+    """The energy-optimal problem: least net energy, at the finish at rest by ``trip_time_s``.
+
+    In distance mode the regenerative brake's power is a control of its own, ``r``, below
+    each term of its minimum (``r <= B v``, ``r <= F_reg v``, ``r <= P_reg``): the credit
+    ``eta_b r`` is then exact and smooth. (The smooth minimum of the time mode has a
+    curvature of order 1 / :data:`SMOOTH_MIN_W` where the optimum brakes at the
+    regenerative limit: on the 3 km level line it took 429 Ipopt iterations, the epigraph
+    50.)"""
+    ocp = _declaration(model, settings)
+    lim = model.train.limits
+    if ocp.in_distance and lim is not None and ocp.braked and lim.regen_force_max_N > 0:
+        terms = energy_terms(ocp, 0.0)
+        p_reg = lim.regen_power_max_W
+        regen_W = ocp.control("regen_brake_W", 0.0, p_reg, p_reg)
+        ocp.subject_to(regen_W - terms["brake_W"], upper=0.0, scale=p_reg)
+        ocp.subject_to(regen_W - lim.regen_force_max_N * ocp.speed_mps, upper=0.0, scale=p_reg)
+        eta_b = 1.0 if lim.regen_efficiency is None else lim.regen_efficiency
+        ocp.minimize(ocp.integral(terms["drawn_W"] - eta_b * regen_W, scale_J))
+    else:
+        terms = energy_terms(ocp)
+        ocp.minimize(ocp.integral(terms["drawn_W"] - terms["regen_W"], scale_J))
     _common(ocp, settings)
     _finish(ocp, trip_time_s)
     return ocp
@@ -192,7 +231,7 @@ def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, sc
 
 def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: float) -> TrainOcp:
     """The minimum running time, under the same limits."""
-    ocp = TrainOcp(model)
+    ocp = _declaration(model, settings)
     ocp.minimize_time(scale_s)
     _common(ocp, settings)
     _finish(ocp, None)
@@ -307,6 +346,28 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
     )
 
 
+def _sigma_m(sol: Solution, rest_speed_mps: float) -> np.ndarray:
+    """The pseudo-distance along a trajectory, ``integral(sqrt(v^2 + v_eps^2) dt)``."""
+    w = np.sqrt(np.asarray(sol.speed_mps) ** 2 + rest_speed_mps**2)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(sol.time_s))])
+
+
+def _guess_along(tr: Any, warm: Solution, rest_speed_mps: float) -> np.ndarray:
+    """The warm start on a distance-mode grid, by its pseudo-distance."""
+    sigma = _sigma_m(warm, rest_speed_mps)
+    at = tr.t_points * sigma[-1] / tr.t_points[-1]
+    states = np.vstack([np.interp(at, sigma, row) for row in warm.states])
+    times = np.interp(at, sigma, warm.time_s)
+    av = tr.t_voltage * sigma[-1] / tr.t_points[-1]
+    volts = np.interp(av, sigma, warm.voltage_V)
+    if tr.problem.voltage_offset_V is not None:
+        offset = ca.Function("offset", [tr.problem.x], [tr.problem.voltage_offset_V])
+        at_v = np.vstack([np.interp(av, sigma, row) for row in warm.states])
+        volts = volts - np.array(offset.map(len(av))(at_v)).ravel()
+    brake = None if warm.brake_N is None else np.interp(av, sigma, warm.brake_N)
+    return tr.guess(states, volts, brake, np.full(tr.n_segments, sigma[-1] / tr.t_points[-1]), times)
+
+
 def _guess_on_grid(tr: Any, warm: Solution, duration_s: float) -> np.ndarray:
     t = tr.t_points * duration_s / tr.t_points[-1]
     states = np.vstack([np.interp(t, warm.time_s, row) for row in warm.states])
@@ -329,23 +390,51 @@ class EcoResult:
 
 
 def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSettings) -> tuple[Any, NlpResult]:
-    n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
-    tr = transcribe(ocp, n, nominal_s / n, settings.degree, resolve_ipopt(settings.ipopt, ocp.model))
+    ipopt = resolve_ipopt(settings.ipopt, ocp.model)
+    if ocp.in_distance:
+        length_m = float(_sigma_m(warm, settings.rest_speed_mps)[-1])
+        n = max(int(np.ceil(length_m / settings.interval_m)), 4)
+        tr = transcribe(ocp, n, length_m / n, settings.degree, ipopt, voltage_profile=settings.controls)
+        w0 = _guess_along(tr, warm, settings.rest_speed_mps)
+    else:
+        n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
+        tr = transcribe(ocp, n, nominal_s / n, settings.degree, ipopt)
+        w0 = _guess_on_grid(tr, warm, warm.time_s[-1])
     t0 = time.perf_counter()
-    res = tr.solve(_guess_on_grid(tr, warm, warm.time_s[-1]), tr.bounds())
+    res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}")
     tr.solve_time_s = time.perf_counter() - t0
     return tr, res
 
 
+def _column_controls(tr: Any, values: np.ndarray | None) -> np.ndarray | None:
+    """A control at every state column (the first column takes the first point's)."""
+    if values is None:
+        return None
+    per_point = values if tr.pointwise else np.repeat(values[: tr.n_int], tr.d)
+    return np.concatenate([per_point[:1], per_point])
+
+
 def _nlp_solution(model: TrainModel, tr: Any, res: NlpResult) -> Solution:
-    """The NLP's trajectory on its interval ends."""
-    states = res.states[:, :: tr.d]
-    volts = np.append(res.voltage_V, res.voltage_V[-1])
-    brake = None if res.brake_N is None else np.append(res.brake_N, res.brake_N[-1])
-    return Solution(model, "eco", res.time_s, states, volts, model.p0, None, None, {}, brake)
+    """The NLP's trajectory at every state column (interval starts and Radau points)."""
+    volts = res.column_voltage_V
+    brake = _column_controls(tr, res.brake_N)
+    return Solution(model, "eco", res.column_time_s, res.states, volts, model.p0, None, None, {}, brake)
+
+
+def _quadrature_weights_s(tr: Any, res: NlpResult, problem: TrainOcp) -> np.ndarray:
+    """The NLP's own quadrature in time at every state column: ``integral(y dt)`` is
+    ``weights @ y`` (Radau weights times each interval's length, over ``w(v)`` in
+    distance mode; 0 at the first column)."""
+    _, _, b_vec = _collocation(tr.d)
+    h_k = tr.h * res.time_factors[tr.interval_factor_index]
+    weights = (h_k[:, None] * b_vec[None, :]).ravel()
+    if tr.distance:
+        v = res.states[problem.speed_index, 1:]
+        weights = weights / np.sqrt(v * v + problem.rest_speed_mps**2)
+    return np.concatenate([[0.0], weights])
 
 
 def _stretched(sol: Solution, duration_s: float) -> Solution:
@@ -364,7 +453,7 @@ def _stretched(sol: Solution, duration_s: float) -> Solution:
 def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
     """Power flows, the electric force and the speed limit as a function of (x, V, B)."""
     ocp = TrainOcp(model)
-    terms = energy_terms(ocp)
+    terms = energy_terms(ocp, SMOOTH_MIN_W if settings.independent == "time" else 0.0)
     length = float(sum(v.length_m for v in model.train.vehicles))
     limit = speed_limit_expr(model.route.speed_limits_mps, length, ocp.front_m, settings.limit_width_m)
     force = ca.SX(0)
@@ -406,18 +495,21 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
     )
 
 
-def _integral(t: np.ndarray, y: np.ndarray) -> float:
-    return float(np.trapezoid(y, t))
-
-
-def energy_balance(model: TrainModel, sol: Solution, settings: EcoSettings) -> dict[str, float]:
+def energy_balance(
+    model: TrainModel, sol: Solution, settings: EcoSettings, weights_s: np.ndarray | None = None
+) -> dict[str, float]:
     """Energies along a trajectory, in kWh: drawn from the supply for traction, regenerated,
     the net, at the rim, lost in the motors and the drive, dissipated by the friction
-    brake, and the change of kinetic energy."""
+    brake, and the change of kinetic energy. ``weights_s``: the quadrature in time at the
+    samples (the NLP's own); default the trapezoidal rule."""
     brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
     f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
     drawn, regen, _, brake_W, regen_brake_W, force, _, speed, _ = f
     t = sol.time_s
+
+    def _integral(_: np.ndarray, y: np.ndarray) -> float:
+        return float(np.trapezoid(y, t) if weights_s is None else weights_s @ y)
+
     wheel = _integral(t, force * speed)
     kinetic = 0.5 * model.train.mass_kg * (speed[-1] ** 2 - speed[0] ** 2)
     out = {
@@ -437,39 +529,153 @@ ROUNDTRIP_SHORT_M = 1.0
 """The round trip is compared with the NLP up to this distance before the finish: the NLP
 stops at the finish, and the replay, which stops within millimetres of it, may stop short."""
 
+SAMPLES_PER_CELL = 4
+"""Output samples of the replay in each control cell (between the NLP's nodes)."""
+
+
+def _control_cells_s(tr: Any, res: NlpResult) -> np.ndarray:
+    """The times that bound the NLP's controls, read as piecewise constant: in each
+    interval, one cell per collocation point, of the length of its quadrature weight (the
+    point lies in its cell), timed by the collocation polynomial of the time."""
+    tau, _, b_vec = _collocation(tr.d)
+    edges = np.cumsum(b_vec)
+    lagrange = np.ones((tr.d + 1, tr.d))
+    for r in range(tr.d + 1):
+        for q in range(tr.d + 1):
+            if q != r:
+                lagrange[r] *= (edges - tau[q]) / (tau[r] - tau[q])
+    cols = res.column_time_s
+    idx = tr.d * np.arange(tr.n_int)[:, None] + np.arange(tr.d + 1)[None, :]
+    return np.concatenate([[0.0], (cols[idx] @ lagrange).ravel()])
+
+
+def _replay(
+    model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
+) -> tuple[Solution, np.ndarray]:
+    """The NLP's controls, piecewise constant on their cells (:func:`_control_cells_s`),
+    replayed by CVODES in one call, with the net energy drawn as a quadrature: the
+    trajectory, :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J)
+    at each sample."""
+    from rail_ocp.simulate.integrate import resolved
+
+    settings = resolved(output or IntegratorSettings(), model)
+    ocp = TrainOcp(model)
+    terms = energy_terms(ocp, 0.0 if tr.distance else SMOOTH_MIN_W)  # as the NLP credits it
+    nx = model.nx
+    # one cell in its own time tau in [0, 1] (the cell's length a parameter), the net energy
+    # drawn a last state; CVODES starts afresh in every cell, at the controls' jumps
+    xe, h_s = ca.SX.sym("xe", nx + 1), ca.SX.sym("h_s")
+    flows = ca.Function(
+        "flows",
+        [ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p],
+        [
+            ca.vertcat(
+                model.ode_with_brake(ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p),
+                terms["drawn_W"] - terms["regen_W"],
+            )
+        ],
+    )
+    u_sym = ca.vertcat(ocp.voltage_V, ocp.brake_N)
+    # with a drive voltage, the control is u and the voltage u + offset(x), as in the NLP
+    offset = tr.problem.voltage_offset_V
+    offset_fn = None if offset is None else ca.Function("offset", [tr.problem.x], [offset])
+    voltage_V = ocp.voltage_V if offset_fn is None else ocp.voltage_V + offset_fn(xe[:nx])
+    dae = {
+        "x": xe,
+        "p": ca.vertcat(ocp.p, u_sym, h_s),
+        "ode": h_s * flows(xe[:nx], voltage_V, ocp.brake_N, ocp.p),
+    }
+    # BDF: the motor's current is stiff (L / R of a TTOBench train: 0.05 s)
+    opts = {
+        "abstol": max(settings.atol, 1e-8),
+        "reltol": min(settings.rtol, 1e-6),
+        "max_num_steps": 500000,
+        "linear_multistep_method": "bdf",
+    }
+    frac = np.arange(1, SAMPLES_PER_CELL + 1) / SAMPLES_PER_CELL
+    cell = ca.integrator("replay_cell", "cvodes", dae, 0.0, frac, opts)
+    x0, pu = ca.MX.sym("x0", nx + 1), ca.MX.sym("pu", ocp.p.numel() + 3)
+    xs = cell(x0=x0, p=pu)["xf"]
+    step = ca.Function("replay_step", [x0, pu], [xs[:, -1], ca.vec(xs)])
+    cells = _control_cells_s(tr, res)
+    n_cells = len(cells) - 1
+    volts = _column_controls(tr, res.voltage_V)[1:]
+    brake = np.zeros(n_cells) if nlp.brake_N is None else nlp.brake_N[1:]
+    params = np.vstack([np.repeat(model.p0[:, None], n_cells, axis=1), volts, brake, np.diff(cells)])
+    try:
+        _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), 0.0), params)
+    except RuntimeError as exc:
+        raise SimulationError(f"CVODES failed in the round trip: {str(exc).splitlines()[-1]}") from None
+    samples = np.array(samples).reshape(nx + 1, -1, order="F")
+    grid = (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
+    volts, brake = np.repeat(volts, SAMPLES_PER_CELL), np.repeat(brake, SAMPLES_PER_CELL)
+    if offset_fn is not None:
+        volts = volts + np.array(offset_fn.map(volts.size)(samples[:nx])).ravel()
+    out = {"xf": samples[:nx], "qf": samples[nx]}
+    x = np.hstack([model.initial_state()[:, None], np.array(out["xf"])])
+    energy_J = np.concatenate([[0.0], np.array(out["qf"]).ravel()])
+    sol = Solution(
+        model,
+        "forward",
+        np.concatenate([[0.0], grid]),
+        x,
+        np.concatenate([volts[:1], volts]),
+        model.p0,
+        None,
+        float(grid[-1]),
+        {},
+        None if nlp.brake_N is None else np.concatenate([brake[:1], brake]),
+    )
+    return sol, energy_J
+
+
+def _at_position(sol: Solution, values: np.ndarray, position_m: float) -> tuple[float, float]:
+    """Time and ``values`` where the finish body first reaches ``position_m`` (linear)."""
+    body, _ = finish_point(sol.model)
+    pos = np.asarray(sol.positions_m[body])
+    k = int(np.argmax(pos >= position_m))
+    if pos[k] < position_m or k == 0:
+        raise SimulationError(
+            f"the round trip did not reach {position_m:.1f} m (it stopped at {pos[-1]:.1f} m)"
+        )
+    w = (position_m - pos[k - 1]) / (pos[k] - pos[k - 1])
+    return (
+        float(sol.time_s[k - 1] + w * (sol.time_s[k] - sol.time_s[k - 1])),
+        float(values[k - 1] + w * (values[k] - values[k - 1])),
+    )
+
 
 def _round_trip(
-    model: TrainModel, nlp: Solution, res: NlpResult, output: IntegratorSettings | None
-) -> tuple[Solution, Solution]:
-    """The NLP's controls replayed by the integrator up to :data:`ROUNDTRIP_SHORT_M` before
-    the finish, and the NLP's own trajectory up to the same point (interpolated)."""
-    from dataclasses import replace
-
-    body, finish_m = finish_point(model)
-    short = replace(model.route, finish_position_m=finish_m - ROUNDTRIP_SHORT_M)
-    replay_model = TrainModel(model.train, short, model.options)
-    rt = simulate_voltage_history(
-        replay_model, res.time_s, res.voltage_V, "piecewise_constant", settings=output, brake_N=res.brake_N
+    model: TrainModel,
+    tr: Any,
+    res: NlpResult,
+    nlp: Solution,
+    weights_s: np.ndarray,
+    net_W: np.ndarray,
+    output: IntegratorSettings | None,
+) -> tuple[Solution, dict[str, Any], np.ndarray]:
+    """The replay (:func:`_replay`) compared with the NLP where the finish body is
+    :data:`ROUNDTRIP_SHORT_M` before the finish: arrival times, and net energies (the
+    replay's quadrature, the NLP's own quadrature summed per cell)."""
+    rt, energy_J = _replay(model, tr, res, nlp, output)
+    _, finish_m = finish_point(model)
+    at = finish_m - ROUNDTRIP_SHORT_M
+    t_rt, e_rt = _at_position(rt, energy_J, at)
+    t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
+    return (
+        rt,
+        {
+            "compared_up_to_m": ROUNDTRIP_SHORT_M,
+            "arrival_time_s": t_rt,
+            "nlp_arrival_time_s": t_nlp,
+            "energy_kWh": e_rt / J_PER_KWH,
+            "nlp_energy_kWh": e_nlp / J_PER_KWH,
+            "arrival_time_difference": t_rt / t_nlp - 1.0,
+            "energy_difference": e_rt / e_nlp - 1.0 if e_nlp else None,
+            "final_position_m": float(rt.positions_m[finish_point(model)[0]][-1]),
+        },
+        energy_J,
     )
-    positions = np.asarray(nlp.positions_m[body])
-    k = int(np.searchsorted(positions, finish_m - ROUNDTRIP_SHORT_M))
-    w = (finish_m - ROUNDTRIP_SHORT_M - positions[k - 1]) / (positions[k] - positions[k - 1])
-    t_end = nlp.time_s[k - 1] + w * (nlp.time_s[k] - nlp.time_s[k - 1])
-    x_end = nlp.states[:, k - 1] + w * (nlp.states[:, k] - nlp.states[:, k - 1])
-    brake = None if nlp.brake_N is None else np.append(nlp.brake_N[:k], nlp.brake_N[k - 1])
-    cut = Solution(
-        model,
-        "eco",
-        np.append(nlp.time_s[:k], t_end),
-        np.hstack([nlp.states[:, :k], x_end[:, None]]),
-        np.append(nlp.voltage_V[:k], nlp.voltage_V[k - 1]),
-        nlp.p,
-        None,
-        float(t_end),
-        {},
-        brake,
-    )
-    return rt, cut
 
 
 def solve_eco(
@@ -523,14 +729,15 @@ def solve_eco(
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
     nlp = _nlp_solution(model, tr, res)
-    rt, nlp_cut = _round_trip(model, nlp, res, output)
-    nlp_bal = energy_balance(model, nlp, settings)
-    rt_bal = energy_balance(model, rt, settings)
-    cut_bal = energy_balance(model, nlp_cut, settings)
-    arrival_nlp = float(nlp_cut.time_s[-1])
+    weights_s = _quadrature_weights_s(tr, res, tr.problem)
+    nlp_bal = energy_balance(model, nlp, settings, weights_s)
+    brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+    flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+    rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, flows[0] - flows[1], output)
     summary |= {
         "route": model.route.name,
         "train": model.train.name,
+        "independent": settings.independent,
         "energy_kWh": nlp_bal["net_kWh"],
         "trip_time_s": float(res.time_s[-1]),
         "regenerated_kWh": nlp_bal["regenerated_kWh"],
@@ -541,17 +748,9 @@ def solve_eco(
         "build_time_s": build_s,
         "solve_time_s": solve_s,
         "energy_balance_kWh": nlp_bal,
-        "roundtrip": {
-            "compared_up_to_m": ROUNDTRIP_SHORT_M,
-            "arrival_time_s": float(rt.finish_time_s),
-            "nlp_arrival_time_s": arrival_nlp,
-            "energy_kWh": rt_bal["net_kWh"],
-            "nlp_energy_kWh": cut_bal["net_kWh"],
-            "arrival_time_difference": float(rt.finish_time_s / arrival_nlp - 1.0),
-            "energy_difference": float(rt_bal["net_kWh"] / cut_bal["net_kWh"] - 1.0)
-            if cut_bal["net_kWh"]
-            else None,
-        },
+        "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    return EcoResult(nlp, rt, summary, trajectory_table(model, rt, settings))
+    frame = trajectory_table(model, rt, settings)
+    frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
+    return EcoResult(nlp, rt, summary, frame)

@@ -43,7 +43,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 
-__all__ = ["CostTerm", "PathConstraint", "PositionEvent", "TrainOcp", "state_scales"]
+__all__ = ["AuxControl", "CostTerm", "PathConstraint", "PositionEvent", "TrainOcp", "state_scales"]
 
 CONTROLS = ("voltage_V", "brake_N")
 BOUNDED = (*CONTROLS, "current_A")
@@ -54,6 +54,19 @@ class CostTerm:
     """``integral(integrand dt) / scale`` over the horizon."""
 
     integrand: ca.SX
+    scale: float
+
+
+@dataclass(frozen=True)
+class AuxControl:
+    """A control that enters costs and path constraints but not the model's equations (an
+    epigraph variable: a bound on a minimum of expressions, smooth where the minimum is
+    not), within ``[lower, upper]``, in units of ``scale`` in the NLP."""
+
+    name: str
+    symbol: ca.SX
+    lower: float
+    upper: float
     scale: float
 
 
@@ -144,6 +157,7 @@ class TrainOcp:
         #: electrical power drawn from the track
         self.power_W = self.voltage_V * self.current_A
         self.costs: list[CostTerm] = []
+        self.aux_controls: list[AuxControl] = []
         self.control_change_weight = 0.0
         self.constraints: list[PathConstraint] = []
         self.events: list[PositionEvent] = []
@@ -157,6 +171,9 @@ class TrainOcp:
         self.state_scale = np.ones(model.nx)
         #: the time state's unit in distance mode
         self.time_scale_s = 10.0
+        #: with a drive voltage (:meth:`drive_voltage`): the voltage is this plus the control
+        self.voltage_offset_V: ca.SX | None = None
+        self.drive_scale_V = 1.0
 
     # ------------------------------------------------------------ objective
     def integral(self, integrand: ca.SX | float, scale: float = 1.0) -> CostTerm:
@@ -180,6 +197,23 @@ class TrainOcp:
         self.control_change_weight = float(weight)
 
     # ------------------------------------------------------------ constraints
+    def control(self, name: str, lower: float, upper: float, scale: float = 1.0) -> ca.SX:
+        """A new auxiliary control (:class:`AuxControl`), for costs and path constraints."""
+        if name in BOUNDED or any(a.name == name for a in self.aux_controls):
+            raise SettingsError(f"the problem has a control named {name!r} already")
+        if not (np.isfinite(lower) and np.isfinite(upper) and lower <= upper):
+            raise SettingsError(f"bounds of {name} must be finite with lower <= upper, got {lower}, {upper}")
+        if not (scale > 0 and np.isfinite(scale)):
+            raise SettingsError(f"a control's scale must be a positive number, got {scale}")
+        symbol = ca.SX.sym(name)
+        self.aux_controls.append(AuxControl(name, symbol, float(lower), float(upper), float(scale)))
+        return symbol
+
+    @property
+    def aux_vector(self) -> ca.SX:
+        """The auxiliary controls' symbols, stacked."""
+        return ca.vertcat(*(a.symbol for a in self.aux_controls)) if self.aux_controls else ca.SX(0, 1)
+
     def bound(self, name: str, lower: float, upper: float) -> None:
         """Bounds on a control (``voltage_V``, ``brake_N``) or on every motor current
         (``current_A``, after the initial point)."""
@@ -227,6 +261,20 @@ class TrainOcp:
         window = None if no_later_than_s is None else (-np.inf, float(no_later_than_s))
         self.at_position(position_m, passed=True, time_s=window)
 
+    def drive_voltage(self, offset_V: ca.SX, scale_V: float) -> None:
+        """Make the control the *drive voltage* ``u``: the track voltage is
+        ``voltage_V = u + offset_V(x)``, with ``offset_V`` an expression of the states (a
+        motor's back-emf: then ``u`` sets the current, and the force, independently of the
+        speed, as a force-controlled train). The voltage's bounds become path constraints;
+        ``scale_V`` is ``u``'s unit (for the back-emf: the resistance times the current
+        limit)."""
+        if not (scale_V > 0 and np.isfinite(scale_V)):
+            raise SettingsError(f"a drive voltage's scale must be a positive number, got {scale_V}")
+        if ca.depends_on(ca.SX(offset_V), ca.vertcat(self.voltage_V, self.brake_N, self.t_s)):
+            raise SettingsError("a drive voltage's offset is a function of the states only")
+        self.voltage_offset_V = ca.SX(offset_V)
+        self.drive_scale_V = float(scale_V)
+
     def start_at(self, state: np.ndarray) -> None:
         """The initial state (default: the model's, at rest at the start)."""
         self.initial_state = np.asarray(state, dtype=float).copy()
@@ -273,17 +321,21 @@ class TrainOcp:
     def copy(self) -> TrainOcp:
         """An independent copy (events, costs and bounds its own)."""
         twin = copy.copy(self)
-        twin.costs, twin.constraints, twin.events = (
+        twin.costs, twin.constraints, twin.events, twin.aux_controls = (
             list(self.costs),
             list(self.constraints),
             list(self.events),
+            list(self.aux_controls),
         )
         twin.bounds = dict(self.bounds)
         return twin
 
     @property
     def voltage_scale_V(self) -> float:
-        """The voltage variable's unit: the width of its bounds."""
+        """The voltage variable's unit: the width of its bounds (with a drive voltage: the
+        drive voltage's scale)."""
+        if self.voltage_offset_V is not None:
+            return self.drive_scale_V
         lo, hi = self.bounds["voltage_V"]
         return hi - lo if hi > lo else max(abs(hi), 1.0)
 

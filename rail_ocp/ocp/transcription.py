@@ -14,6 +14,9 @@
   depend on time (references by position).
 * States are scaled by the declaration's state scales, the voltage by the width of its
   bounds, the brake by its limit.
+* With a drive voltage (:meth:`~rail_ocp.ocp.problem.TrainOcp.drive_voltage`) the
+  variable is ``u`` and the voltage ``u + offset(x)`` at every collocation point; the
+  voltage's bounds are path inequalities there.
 * A problem posed along the track (``TrainOcp(model, independent="distance")``) has the
   same grid in the pseudo-distance sigma (metres; :mod:`rail_ocp.ocp.problem`): the
   intervals' nominal length ``h`` is in metres, the segments' factors are length factors,
@@ -83,8 +86,12 @@ class NlpResult:
     ``states`` at every collocation point and at the end (the model's nx by ``N d + 1``),
     the interval ends' times from the horizon's start (``N + 1``), the voltage per
     interval (``N``, or ``N + 1`` interval ends if continuous), the brake per interval (or
-    ``None``), the time (or, in distance mode, length) factors of the segments, and the
-    time of every state column from the horizon's start (``N d + 1``).
+    ``None``), the time (or, in distance mode, length) factors of the segments, the time
+    of every state column from the horizon's start (``N d + 1``) and, with pointwise
+    controls, the track voltage at every column (the first column: the first point's
+    control). With a drive voltage (:meth:`TrainOcp.drive_voltage`), ``voltage_V`` holds
+    the drive voltage ``u``. ``aux``: the auxiliary controls (:meth:`TrainOcp.control`),
+    one row each, per point or per interval as the brake.
     """
 
     states: np.ndarray
@@ -96,6 +103,8 @@ class NlpResult:
     iterations: int
     status: str
     column_time_s: np.ndarray | None = None
+    column_voltage_V: np.ndarray | None = None
+    aux: np.ndarray | None = None
 
 
 class _Progress(ca.Callback):
@@ -147,6 +156,32 @@ class _Layout:
     continuous: bool
     braked: bool
     segment_ends: tuple[int, ...]  # the intervals after which each segment ends (the last: n_int)
+    pointwise: bool = False  # a voltage and a brake force at every collocation point
+    n_aux: int = 0  # auxiliary controls (TrainOcp.control), per point or per interval as the brake
+
+    @property
+    def nvk(self) -> int:
+        """Voltages per interval."""
+        return self.degree if self.pointwise else (2 if self.continuous else 1)
+
+    @property
+    def nbk(self) -> int:
+        """Brake forces per interval."""
+        return (self.degree if self.pointwise else 1) if self.braked else 0
+
+    @property
+    def nak(self) -> int:
+        """Auxiliary controls per interval."""
+        return self.n_aux * (self.degree if self.pointwise else 1)
+
+    @property
+    def na(self) -> int:
+        return self.n_int * self.nak
+
+    @property
+    def factor_start(self) -> int:
+        """The first time (length) factor's index."""
+        return self.nz + self.nv + self.nb + self.na
 
     @property
     def nz(self) -> int:
@@ -154,11 +189,13 @@ class _Layout:
 
     @property
     def nv(self) -> int:
+        if self.pointwise:
+            return self.n_int * self.degree
         return self.n_int + 1 if self.continuous else self.n_int
 
     @property
     def nb(self) -> int:
-        return self.n_int if self.braked else 0
+        return self.n_int * self.nbk
 
     @property
     def n_segments(self) -> int:
@@ -166,11 +203,11 @@ class _Layout:
 
     @property
     def nw(self) -> int:
-        return self.nz + self.nv + self.nb + self.n_segments
+        return self.factor_start + self.n_segments
 
     @property
     def nloc(self) -> int:
-        return self.nx * (self.degree + 1) + (2 if self.continuous else 1) + (1 if self.braked else 0) + 1
+        return self.nx * (self.degree + 1) + self.nvk + self.nbk + self.nak + 1
 
     def segment_of(self) -> np.ndarray:
         """Each interval's segment."""
@@ -179,15 +216,17 @@ class _Layout:
     def local(self) -> np.ndarray:
         """``local[:, k]``: the global indices of interval k's local variables."""
         nx, d, nz, nv = self.nx, self.degree, self.nz, self.nv
-        nzk, nvk = nx * (d + 1), (2 if self.continuous else 1)
+        nzk, nvk, nbk, nak = nx * (d + 1), self.nvk, self.nbk, self.nak
         seg = self.segment_of()
+        v_step = d if self.pointwise else 1
         out = np.empty((self.nloc, self.n_int), dtype=np.int64)
         for k in range(self.n_int):
             out[:nzk, k] = nx * k * d + np.arange(nzk)
-            out[nzk : nzk + nvk, k] = nz + k + np.arange(nvk)
-            if self.braked:
-                out[nzk + nvk, k] = nz + nv + k
-            out[-1, k] = nz + nv + self.nb + seg[k]
+            out[nzk : nzk + nvk, k] = nz + v_step * k + np.arange(nvk)
+            out[nzk + nvk : nzk + nvk + nbk, k] = nz + nv + nbk * k + np.arange(nbk)
+            first = nzk + nvk + nbk
+            out[first : first + nak, k] = nz + nv + self.nb + nak * k + np.arange(nak)
+            out[-1, k] = self.factor_start + seg[k]
         return out
 
 
@@ -201,7 +240,11 @@ class Transcription:
     n_intervals, interval_s, degree
         The grid: intervals, their nominal length ``h``, Radau points per interval.
     voltage_profile
-        ``"piecewise_constant"`` or ``"continuous"`` (piecewise linear between the ends).
+        ``"piecewise_constant"``, ``"continuous"`` (piecewise linear between the ends) or
+        ``"pointwise"``: a voltage and a brake force at every collocation point (a
+        control per point, as the states; for controls whose effect must follow the
+        state within an interval, such as a voltage that holds a motor's force while its
+        back-emf rises).
     ipopt
         Resolved Ipopt settings (:func:`rail_ocp.ocp.defaults.resolve_ipopt`).
     p
@@ -229,7 +272,10 @@ class Transcription:
         self.nx_model = model.nx
         self.nx = model.nx + (1 if self.distance else 0)
         self.d, self.h, self.n_int = degree, float(interval_s), int(n_intervals)
+        if voltage_profile not in ("piecewise_constant", "continuous", "pointwise"):
+            raise InverseError(f"unknown voltage profile {voltage_profile!r}")
         self.continuous = voltage_profile == "continuous"
+        self.pointwise = voltage_profile == "pointwise"
         self.braked = problem.braked
         self.scale = (
             np.append(problem.state_scale, problem.time_scale_s) if self.distance else problem.state_scale
@@ -242,14 +288,28 @@ class Transcription:
         cuts = sorted({e.after_intervals for e in self.events if e.after_intervals is not None})
         if cuts and cuts[-1] >= self.n_int:
             raise InverseError(f"an event after {cuts[-1]} intervals lies beyond the horizon of {self.n_int}")
-        self.layout = _Layout(self.nx, degree, self.n_int, self.continuous, self.braked, (*cuts, self.n_int))
+        self.layout = _Layout(
+            self.nx,
+            degree,
+            self.n_int,
+            self.continuous,
+            self.braked,
+            (*cuts, self.n_int),
+            self.pointwise,
+            len(problem.aux_controls),
+        )
         self.tau, c_mat, b_vec = collocation_coefficients(degree)
         self.t_grid = self.h * np.arange(self.n_int)
         t_col = (self.t_grid[:, None] + self.h * self.tau[None, 1:]).ravel()
         #: every state column's local time (distance mode: sigma) at factor 1
         self.t_points = np.concatenate([[0.0], t_col])
         #: every voltage's local time (sigma) at factor 1 (interval ends, or midpoints)
-        self.t_voltage = self.h * np.arange(self.layout.nv) if self.continuous else self.t_grid + 0.5 * self.h
+        if self.pointwise:
+            self.t_voltage = t_col
+        elif self.continuous:
+            self.t_voltage = self.h * np.arange(self.layout.nv)
+        else:
+            self.t_voltage = self.t_grid + 0.5 * self.h
         finish_body, _ = finish_point(model)
         self.finish_body = finish_body
         t0 = time.perf_counter()
@@ -269,7 +329,7 @@ class Transcription:
     # ------------------------------------------------------------------ building
     def _stage_function(self) -> tuple[ca.Function, int, int]:
         """The declaration's stage costs and path expressions as one SX function of
-        ``(x, voltage, brake, t, p)``."""
+        ``(x, voltage, brake, auxiliary controls, t, p)``."""
         pr = self.problem
         costs = [c.integrand for c in pr.costs] or [ca.SX(0)]
         paths = []
@@ -280,7 +340,7 @@ class Transcription:
                 paths.append(c.lower / c.scale - c.expression / c.scale)
         fn = ca.Function(
             "stage",
-            [pr.x, pr.voltage_V, pr.brake_N, pr.t_s, pr.p],
+            [pr.x, pr.voltage_V, pr.brake_N, pr.aux_vector, pr.t_s, pr.p],
             [ca.vertcat(*costs), ca.vertcat(*paths) if paths else ca.SX(0, 1)],
         )
         return fn, len(costs), len(paths)
@@ -294,8 +354,14 @@ class Transcription:
         scale, tau = self.scale, self.tau
         stage, n_costs, _ = self._stage_function()
         cost_scales = [c.scale for c in pr.costs] or [1.0]
-        nvk = 2 if self.continuous else 1
+        nvk, nbk, nak, n_aux = lay.nvk, lay.nbk, lay.nak, lay.n_aux
         nzk = nx * (d + 1)
+        aux_scale = ca.DM([a.scale for a in pr.aux_controls]) if n_aux else ca.DM(0, 1)
+        offset = (
+            None
+            if pr.voltage_offset_V is None
+            else ca.Function("voltage_offset", [pr.x], [pr.voltage_offset_V])
+        )
         # [scaled start state; scaled Radau states; voltage(s); brake; time factor]
         wk = ca.SX.sym("wk", lay.nloc)
         k_h = ca.SX.sym("k_h")  # start of the interval at time factor 1, from the window's start
@@ -303,7 +369,8 @@ class Transcription:
         ps = ca.SX.sym("p", model.p.numel())
         zk = ca.reshape(wk[:nzk], nx, d + 1)
         vk = wk[nzk : nzk + nvk]
-        brake_k = self.b_scale * wk[nzk + nvk] if self.braked else ca.SX(0)
+        brake_k = self.b_scale * wk[nzk + nvk : nzk + nvk + nbk] if self.braked else ca.SX.zeros(1)
+        aux_k = wk[nzk + nvk + nbk : nzk + nvk + nbk + nak]
         hk = h * wk[-1]  # the interval's length
         cols = [zk[:, j] * scale for j in range(d + 1)]
         nxm = self.nx_model
@@ -319,19 +386,30 @@ class Transcription:
             else:
                 t_j = t_w + wk[-1] * k_h + tau[j] * hk
                 per_w = ca.SX(1.0)
-            volt = self.v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if self.continuous else vk[0])
+            if self.pointwise:
+                volt, brake_j = self.v_scale * vk[j - 1], brake_k[j - 1 if self.braked else 0]
+            else:
+                volt = self.v_scale * (vk[0] + tau[j] * (vk[1] - vk[0]) if self.continuous else vk[0])
+                brake_j = brake_k[0]
+            if offset is not None:
+                volt = volt + offset(x_j)
+                v_lo, v_hi = pr.bounds["voltage_V"]
+                width = max(v_hi - v_lo, 1.0)
+                inequalities.append(ca.vertcat((volt - v_hi) / width, (v_lo - volt) / width))
             slope = sum(c_mat[r, j - 1] * cols[r] for r in range(d + 1))
-            f_j = model.ode_with_brake(x_j, volt, brake_k, ps)
+            f_j = model.ode_with_brake(x_j, volt, brake_j, ps)
             # the same rates for the derivatives, one table call per body (see profiles_taylor)
             prof_j, syms_j, values_j = model.geometry.profiles_taylor(model.body_positions_expr(x_j))
-            f_j_taylor = model.ode_given_profile(x_j, volt, brake_k, ps, prof_j)
+            f_j_taylor = model.ode_given_profile(x_j, volt, brake_j, ps, prof_j)
             if self.distance:
                 f_j, f_j_taylor = ca.vertcat(f_j, 1.0), ca.vertcat(f_j_taylor, 1.0)
             residuals.append((slope - hk * per_w * f_j) / scale)
             taylor_residuals.append((slope - hk * per_w * f_j_taylor) / scale)
             taylor_syms.append(syms_j)
             taylor_values.append(values_j)
-            integrands, paths = stage(x_j, volt, brake_k, t_j, ps)
+            first = (j - 1) * n_aux if self.pointwise else 0
+            aux_j = aux_scale * aux_k[first : first + n_aux] if n_aux else ca.SX(0, 1)
+            integrands, paths = stage(x_j, volt, brake_j, aux_j, t_j, ps)
             for c in range(n_costs):
                 cost[c] = cost[c] + b_vec[j - 1] * hk * per_w * integrands[c]
             if paths.numel():
@@ -433,7 +511,7 @@ class Transcription:
         pr, lay, nx = self.problem, self.layout, self.nx
         scale = self.scale
         positions = ca.Function("positions", [pr.x], [pr.positions_m])
-        factors = w[lay.nz + lay.nv + lay.nb :]
+        factors = w[lay.factor_start :]
         seg_lengths = np.diff(np.r_[0, lay.segment_ends]) * self.h
         rows, times, speeds = [], [], []
         for n, event in enumerate(self.events):
@@ -460,6 +538,8 @@ class Transcription:
         lbw = np.full(lay.nw, -np.inf)
         ubw = np.full(lay.nw, np.inf)
         v_lo, v_hi = pr.bounds["voltage_V"]
+        if pr.voltage_offset_V is not None:  # the voltage's bounds are path inequalities
+            v_lo, v_hi = v_lo - v_hi, v_hi - v_lo
         lbw[nz : nz + nv], ubw[nz : nz + nv] = v_lo / self.v_scale, v_hi / self.v_scale
         if self.braked:
             b_lo, b_hi = pr.bounds["brake_N"]
@@ -467,7 +547,11 @@ class Transcription:
                 b_lo / self.b_scale,
                 b_hi / self.b_scale,
             )
-        lbw[nz + nv + nb :], ubw[nz + nv + nb :] = pr.final_time_factor
+        first = nz + nv + nb
+        for n, a in enumerate(pr.aux_controls):
+            lbw[first + n : lay.factor_start : lay.n_aux] = a.lower / a.scale
+            ubw[first + n : lay.factor_start : lay.n_aux] = a.upper / a.scale
+        lbw[lay.factor_start :], ubw[lay.factor_start :] = pr.final_time_factor
         z_lb = lbw[:nz].reshape(self.nx, -1, order="F")  # views: writing them writes lbw
         z_ub = ubw[:nz].reshape(self.nx, -1, order="F")
         rows = pr.current_rows
@@ -530,7 +614,7 @@ class Transcription:
         if initial_state is not None:
             lbw[: self.nx] = ubw[: self.nx] = self._initial_column(initial_state)
         if time_factors is not None:
-            first = self.layout.nz + self.layout.nv + self.layout.nb
+            first = self.layout.factor_start
             for n, (lo, hi) in enumerate(time_factors):
                 lbw[first + n], ubw[first + n] = lo, hi
         row0 = self._n_res * self.n_int
@@ -545,6 +629,7 @@ class Transcription:
         brake_N: np.ndarray | None,
         time_factors: np.ndarray,
         time_s: np.ndarray | None = None,
+        aux: np.ndarray | None = None,
     ) -> np.ndarray:
         """The NLP's variables of a guess (the model's unscaled states at every column,
         the voltages, the brake per interval, the segments' time or length factors; in
@@ -557,6 +642,12 @@ class Transcription:
         parts = [(states / self.scale[:, None]).ravel(order="F"), np.asarray(voltage_V) / self.v_scale]
         if self.braked:
             parts.append(np.zeros(self.layout.nb) if brake_N is None else np.asarray(brake_N) / self.b_scale)
+        if self.layout.n_aux:
+            scales = np.array([a.scale for a in self.problem.aux_controls])
+            if aux is None:  # inside the bounds, nearest 0
+                aux = np.array([np.clip(0.0, a.lower, a.upper) for a in self.problem.aux_controls])
+                aux = np.repeat(aux[:, None], self.layout.na // self.layout.n_aux, axis=1)
+            parts.append((np.asarray(aux, dtype=float) / scales[:, None]).ravel(order="F"))
         parts.append(np.asarray(time_factors, dtype=float))
         return np.concatenate(parts)
 
@@ -602,7 +693,20 @@ class Transcription:
         wopt[lay.nz :] = np.clip(wopt[lay.nz :], bounds.lbw[lay.nz :], bounds.ubw[lay.nz :])
         v = wopt[lay.nz : lay.nz + lay.nv] * self.v_scale
         b = wopt[lay.nz + lay.nv : lay.nz + lay.nv + lay.nb] * self.b_scale if self.braked else None
-        factors = wopt[lay.nz + lay.nv + lay.nb :]
+        factors = wopt[lay.factor_start :]
+        aux = None
+        if lay.n_aux:
+            scales = np.array([a.scale for a in self.problem.aux_controls])
+            aux = wopt[lay.nz + lay.nv + lay.nb : lay.factor_start].reshape(lay.n_aux, -1, order="F")
+            aux = aux * scales[:, None]
+        column_voltage_V = None  # the first column takes the first point's control
+        if self.pointwise:
+            column_voltage_V = np.concatenate([v[:1], v])
+        elif not self.continuous:
+            column_voltage_V = np.concatenate([v[:1], np.repeat(v, self.d)])
+        if column_voltage_V is not None and self.problem.voltage_offset_V is not None:
+            offset = ca.Function("offset", [self.problem.x], [self.problem.voltage_offset_V])
+            column_voltage_V += np.array(offset.map(z.shape[1])(z[: self.nx_model])).ravel()
         if self.distance:
             column_time_s = z[-1] - z[-1, 0]
             z = z[: self.nx_model]
@@ -622,6 +726,8 @@ class Transcription:
             iterations=int(st["iter_count"]),
             status=st["return_status"],
             column_time_s=column_time_s,
+            column_voltage_V=column_voltage_V,
+            aux=aux,
         )
 
 
