@@ -708,8 +708,14 @@ def eco(
     load: LoadOpt = None,
     fidelity: FidelityOpt = "point",
     interval: Annotated[
-        float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
-    ] = 0.5,
+        float | None,
+        _checked(
+            "--interval",
+            help="Collocation interval along the track [m] (default 200 m, at most 1/60 of the run).",
+            lo=1,
+            hi=10000,
+        ),
+    ] = None,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -727,7 +733,7 @@ def eco(
         model = _model(route, train, wagons, load, fidelity)
         result = solve_eco(
             model,
-            EcoSettings(interval_s=interval),
+            EcoSettings() if interval is None else EcoSettings(interval_m=interval),
             trip_time_s=trip_time,
             time_reserve=None if time_reserve is None else time_reserve / 100.0,
             minimum_time=minimum_time,

@@ -29,10 +29,11 @@ import itertools
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
+from pydantic import Field
 
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
@@ -67,6 +68,19 @@ of speed for the force term)."""
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
 
+    The defaults come from mesh refinement (VIRM6, a 3 km level line at 25 m/s and 1.2
+    times the minimum time, and ``00_var_speed_limit_100`` at 1541 s; ``bench/bench_eco.py``
+    and ``tests/test_eco.py``): with degree 3 and five halvings at the ends, the energy on
+    the level line moves by 0.012 % from 100 m to 50 m intervals and by 0.0001 % from 50 m
+    to 25 m; on the 48.5 km line by 0.024 % from 200 m to 100 m. Without the halvings at
+    the ends (``end_refinement=0``) it moves by 0.4 % from 50 m to 25 m: starting from and
+    stopping at rest, the speed bends over ``v_eps^2 / (2 a)`` (a few metres), far below an
+    interval. Degree 2 converges more slowly (0.055 % from 100 m to 50 m on the level
+    line). ``v_eps`` = 5 m/s: 1 m/s needed a 1.7 % longer minimum time than the flat-out
+    run at 50 m intervals (the stop, resolved in sigma over ``v_eps t``), 5 m/s 0.27 %
+    without and 0.01 % with the end refinement; 2, 5 and 10 m/s give energies within
+    0.01 % of each other.
+
     Attributes
     ----------
     independent
@@ -74,13 +88,23 @@ class EcoSettings:
         :mod:`rail_ocp.ocp.problem`), on intervals of ``interval_m``; ``"time"``: in time,
         on intervals of ``interval_s`` (slow and less accurate: kept as the baseline).
     interval_m
-        Nominal length of a collocation interval along the track, in metres of sigma.
+        Nominal length of a collocation interval along the track, in metres of sigma; at
+        most the run's length over ``min_intervals``.
+    min_intervals
+        The fewest intervals of a run (before the end refinement).
     interval_s
         In time mode, the nominal duration of an interval.
     degree
         Radau points per interval.
     rest_speed_mps
         ``v_eps`` of the pseudo-distance: below it, sigma advances with time.
+    controls
+        In distance mode: ``"pointwise"``, a voltage (over the back-emf), a brake force and
+        a regenerative power at every collocation point, or ``"piecewise_constant"``, one
+        of each per interval (coarser: more energy at the same grid).
+    end_refinement
+        How many times the intervals are halved towards the start and the finish (two
+        intervals of each length).
     limit_width_m
         Width of the smoothed steps of the speed limit (each completed before a lower limit
         begins, begun after the train has passed a higher one's start).
@@ -88,12 +112,14 @@ class EcoSettings:
         Ipopt's settings.
     """
 
-    independent: Literal["distance", "time"] = "time"
-    interval_m: PositiveFloat = 50.0
+    independent: Literal["distance", "time"] = "distance"
+    interval_m: PositiveFloat = 200.0
+    min_intervals: PositiveInt = 60
     interval_s: PositiveFloat = 0.5
     degree: PositiveInt = 3
-    rest_speed_mps: PositiveFloat = 1.0
+    rest_speed_mps: PositiveFloat = 5.0
     controls: Literal["pointwise", "piecewise_constant"] = "pointwise"
+    end_refinement: Annotated[int, Field(ge=0, le=10)] = 5
     limit_width_m: PositiveFloat = 20.0
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
@@ -389,6 +415,19 @@ class EcoResult:
     frame: Any
 
 
+def graded_lengths(length_m: float, interval_m: float, levels: int) -> np.ndarray:
+    """Interval lengths over ``length_m``: about ``interval_m``, halved ``levels`` times
+    towards each end (two intervals of each length), where the run starts from and stops
+    at rest and the speed bends fastest along sigma."""
+    ends = np.repeat(interval_m / 2.0 ** np.arange(levels, 0, -1), 2)
+    middle_m = length_m - 2.0 * ends.sum()
+    if middle_m < 2.0 * interval_m:  # too short to grade
+        n = max(int(np.ceil(length_m / interval_m)), 4)
+        return np.full(n, length_m / n)
+    n = int(np.ceil(middle_m / interval_m))
+    return np.concatenate([ends, np.full(n, middle_m / n), ends[::-1]])
+
+
 def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSettings) -> tuple[Any, NlpResult]:
     from rail_ocp.ocp.defaults import resolve_ipopt
 
@@ -396,8 +435,12 @@ def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSetting
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
     if ocp.in_distance:
         length_m = float(_sigma_m(warm, settings.rest_speed_mps)[-1])
-        n = max(int(np.ceil(length_m / settings.interval_m)), 4)
-        tr = transcribe(ocp, n, length_m / n, settings.degree, ipopt, voltage_profile=settings.controls)
+        interval_m = min(settings.interval_m, length_m / settings.min_intervals)
+        lengths = graded_lengths(length_m, interval_m, settings.end_refinement)
+        n = len(lengths)
+        tr = transcribe(
+            ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
+        )
         w0 = _guess_along(tr, warm, settings.rest_speed_mps)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
@@ -429,7 +472,7 @@ def _quadrature_weights_s(tr: Any, res: NlpResult, problem: TrainOcp) -> np.ndar
     ``weights @ y`` (Radau weights times each interval's length, over ``w(v)`` in
     distance mode; 0 at the first column)."""
     _, _, b_vec = _collocation(tr.d)
-    h_k = tr.h * res.time_factors[tr.interval_factor_index]
+    h_k = tr.h_k * res.time_factors[tr.interval_factor_index]
     weights = (h_k[:, None] * b_vec[None, :]).ravel()
     if tr.distance:
         v = res.states[problem.speed_index, 1:]
@@ -526,8 +569,12 @@ def energy_balance(
 
 
 ROUNDTRIP_SHORT_M = 1.0
-"""The round trip is compared with the NLP up to this distance before the finish: the NLP
-stops at the finish, and the replay, which stops within millimetres of it, may stop short."""
+"""The round trip is compared with the NLP up to this distance before the finish, plus
+:data:`ROUNDTRIP_SHORT_FRACTION` of the run: the NLP stops at the finish, and the replay,
+which stops within a few 1e-5 of the run's length of it, may stop short (0.3 m short of
+48.5 km on ``00_var_speed_limit_100``)."""
+
+ROUNDTRIP_SHORT_FRACTION = 1e-4
 
 SAMPLES_PER_CELL = 4
 """Output samples of the replay in each control cell (between the NLP's nodes)."""
@@ -659,13 +706,15 @@ def _round_trip(
     replay's quadrature, the NLP's own quadrature summed per cell)."""
     rt, energy_J = _replay(model, tr, res, nlp, output)
     _, finish_m = finish_point(model)
-    at = finish_m - ROUNDTRIP_SHORT_M
+    start_m = float(nlp.positions_m[finish_point(model)[0]][0])
+    short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - start_m)
+    at = finish_m - short_m
     t_rt, e_rt = _at_position(rt, energy_J, at)
     t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
     return (
         rt,
         {
-            "compared_up_to_m": ROUNDTRIP_SHORT_M,
+            "compared_up_to_m": short_m,
             "arrival_time_s": t_rt,
             "nlp_arrival_time_s": t_nlp,
             "energy_kWh": e_rt / J_PER_KWH,

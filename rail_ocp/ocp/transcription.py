@@ -251,6 +251,9 @@ class Transcription:
         The model's parameter vector.
     name
         The solver's name.
+    interval_lengths
+        Every interval's nominal length (``N`` values), if not all ``h`` (a grid finer
+        where the solution bends, such as at the stops).
     """
 
     def __init__(
@@ -263,6 +266,7 @@ class Transcription:
         ipopt: IpoptSettings,
         p: np.ndarray,
         name: str = "ocp",
+        interval_lengths: np.ndarray | None = None,
     ) -> None:
         self.problem = problem = problem.copy()
         self.p = np.asarray(p, dtype=float)
@@ -299,17 +303,27 @@ class Transcription:
             len(problem.aux_controls),
         )
         self.tau, c_mat, b_vec = collocation_coefficients(degree)
-        self.t_grid = self.h * np.arange(self.n_int)
-        t_col = (self.t_grid[:, None] + self.h * self.tau[None, 1:]).ravel()
+        if interval_lengths is None:
+            #: every interval's nominal length
+            self.h_k = np.full(self.n_int, self.h)
+            self.t_grid = self.h * np.arange(self.n_int)
+        else:
+            self.h_k = np.asarray(interval_lengths, dtype=float)
+            if self.h_k.shape != (self.n_int,) or not np.all(self.h_k > 0):
+                raise InverseError(f"interval lengths must be {self.n_int} positive numbers")
+            self.t_grid = np.concatenate([[0.0], np.cumsum(self.h_k[:-1])])
+        #: the horizon's nominal length
+        self.total = float(self.h_k.sum()) if interval_lengths is not None else self.n_int * self.h
+        t_col = (self.t_grid[:, None] + self.h_k[:, None] * self.tau[None, 1:]).ravel()
         #: every state column's local time (distance mode: sigma) at factor 1
         self.t_points = np.concatenate([[0.0], t_col])
         #: every voltage's local time (sigma) at factor 1 (interval ends, or midpoints)
         if self.pointwise:
             self.t_voltage = t_col
         elif self.continuous:
-            self.t_voltage = self.h * np.arange(self.layout.nv)
+            self.t_voltage = np.append(self.t_grid, self.total)
         else:
-            self.t_voltage = self.t_grid + 0.5 * self.h
+            self.t_voltage = self.t_grid + 0.5 * self.h_k
         finish_body, _ = finish_point(model)
         self.finish_body = finish_body
         t0 = time.perf_counter()
@@ -350,7 +364,7 @@ class Transcription:
     ) -> tuple[dict[str, ca.MX], dict[str, Any], int, int]:
         pr, lay = self.problem, self.layout
         model = pr.model
-        nx, d, h, n_int = self.nx, self.d, self.h, self.n_int
+        nx, d, n_int = self.nx, self.d, self.n_int
         scale, tau = self.scale, self.tau
         stage, n_costs, _ = self._stage_function()
         cost_scales = [c.scale for c in pr.costs] or [1.0]
@@ -365,13 +379,14 @@ class Transcription:
         # [scaled start state; scaled Radau states; voltage(s); brake; time factor]
         wk = ca.SX.sym("wk", lay.nloc)
         k_h = ca.SX.sym("k_h")  # start of the interval at time factor 1, from the window's start
+        h_nom = ca.SX.sym("h_nom")  # the interval's nominal length
         t_w = ca.SX.sym("t_w")  # start time of the window
         ps = ca.SX.sym("p", model.p.numel())
         zk = ca.reshape(wk[:nzk], nx, d + 1)
         vk = wk[nzk : nzk + nvk]
         brake_k = self.b_scale * wk[nzk + nvk : nzk + nvk + nbk] if self.braked else ca.SX.zeros(1)
         aux_k = wk[nzk + nvk + nbk : nzk + nvk + nbk + nak]
-        hk = h * wk[-1]  # the interval's length
+        hk = h_nom * wk[-1]  # the interval's length
         cols = [zk[:, j] * scale for j in range(d + 1)]
         nxm = self.nx_model
         residuals, inequalities = [], []
@@ -428,7 +443,7 @@ class Transcription:
             [ca.vertcat(*taylor_syms)],
             [ca.vertcat(*taylor_values)],
         )
-        ins = [wk, k_h, t_w, ps]
+        ins = [wk, k_h, h_nom, t_w, ps]
         interval = ca.Function("interval", ins, [res_k, cost_k]).map(n_int, "serial")
         jac_fn = ca.Function("interval_jac", ins, [jac_k]).map(n_int, "serial")
         grad_fn = ca.Function("interval_grad", ins, [cost_k, ca.gradient(cost_k, wk)]).map(n_int, "serial")
@@ -446,7 +461,13 @@ class Transcription:
         lam_f_mx = ca.MX.sym("lam_f")
         lam_g_mx = ca.MX.sym("lam_g", nres * n_int + n_term)
         w_loc = ca.reshape(w[local.ravel(order="F").tolist()], lay.nloc, n_int)
-        args = [w_loc, ca.DM(self.t_grid.reshape(1, -1)), ca.repmat(t_off, 1, n_int), ca.repmat(pm, 1, n_int)]
+        args = [
+            w_loc,
+            ca.DM(self.t_grid.reshape(1, -1)),
+            ca.DM(self.h_k.reshape(1, -1)),
+            ca.repmat(t_off, 1, n_int),
+            ca.repmat(pm, 1, n_int),
+        ]
         res, cost_blocks = interval(*args)
         vv = w[nz : nz + nv]
         weight = pr.control_change_weight
@@ -512,7 +533,7 @@ class Transcription:
         scale = self.scale
         positions = ca.Function("positions", [pr.x], [pr.positions_m])
         factors = w[lay.factor_start :]
-        seg_lengths = np.diff(np.r_[0, lay.segment_ends]) * self.h
+        seg_lengths = np.add.reduceat(self.h_k, np.array([0, *lay.segment_ends[:-1]], dtype=np.int64))
         rows, times, speeds = [], [], []
         for n, event in enumerate(self.events):
             col = self._node_column(event.after_intervals)
@@ -524,9 +545,7 @@ class Transcription:
             elif event.time_s is not None:
                 k = self.n_int if event.after_intervals is None else event.after_intervals
                 n_seg = int(np.searchsorted(lay.segment_ends, k)) + 1
-                times.append(
-                    (t_off + ca.dot(ca.DM(seg_lengths[:n_seg]), factors[:n_seg])) / (self.n_int * self.h)
-                )
+                times.append((t_off + ca.dot(ca.DM(seg_lengths[:n_seg]), factors[:n_seg])) / self.total)
             if event.speed_mps is not None:
                 speeds.append(x_node[pr.speed_index] / scale[pr.speed_index])
         return ca.vertcat(*rows, *times, *speeds) if rows else ca.MX(0, 1)
@@ -568,7 +587,7 @@ class Transcription:
         ubg = [np.zeros(n_res * self.n_int)]
         lbg.append(np.zeros(len(self.events)))
         ubg.append(np.array([np.inf if e.passed else 0.0 for e in self.events]))
-        duration = self.scale[-1] if self.distance else self.n_int * self.h
+        duration = self.scale[-1] if self.distance else self.total
         windows = [e.time_s for e in self.events if e.time_s is not None]
         lbg.append(np.array([lo / duration for lo, _ in windows]))
         ubg.append(np.array([hi / duration for _, hi in windows]))
@@ -712,7 +731,7 @@ class Transcription:
             z = z[: self.nx_model]
             ends_s = column_time_s[:: self.d]
         else:
-            h_k = self.h * factors[self.interval_factor_index]
+            h_k = self.h_k * factors[self.interval_factor_index]
             ends_s = np.concatenate([[0.0], np.cumsum(h_k)])
             inner = ends_s[:-1, None] + h_k[:, None] * self.tau[None, 1:]
             column_time_s = np.concatenate([[0.0], inner.ravel()])
@@ -739,10 +758,18 @@ def transcribe(
     ipopt: IpoptSettings,
     voltage_profile: str = "piecewise_constant",
     p: np.ndarray | None = None,
+    interval_lengths: np.ndarray | None = None,
 ) -> Transcription:
     """The declared problem as one NLP of ``n_intervals`` Radau intervals (see :class:`Transcription`)."""
     return Transcription(
-        problem, n_intervals, interval_s, degree, voltage_profile, ipopt, problem.model.p0 if p is None else p
+        problem,
+        n_intervals,
+        interval_s,
+        degree,
+        voltage_profile,
+        ipopt,
+        problem.model.p0 if p is None else p,
+        interval_lengths=interval_lengths,
     )
 
 
