@@ -255,10 +255,26 @@ def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, sc
     return ocp
 
 
+MINIMUM_TIME_ENERGY_WEIGHT = 1e-4
+"""Weight of the energy in the minimum-time problem (see :func:`minimum_time_problem`)."""
+
+
 def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: float) -> TrainOcp:
-    """The minimum running time, under the same limits."""
+    """The minimum running time, under the same limits.
+
+    In distance mode with :data:`MINIMUM_TIME_ENERGY_WEIGHT` times the energy drawn (in
+    units of the kinetic energy at the speed ``length / scale_s``): without it, wherever
+    the train holds a limit, any split between traction and brake with the same net force
+    is optimal, and Ipopt returned one that fights itself from point to point (5 kA and
+    130 kN, then 1 kA and 16 kN), which the round trip, through the motor's lag, turned into
+    a 0.1 m/s excess over the limit."""
     ocp = _declaration(model, settings)
     ocp.minimize_time(scale_s)
+    if ocp.in_distance:
+        _, finish_m = finish_point(model)
+        speed = max(abs(finish_m - float(model.initial_state()[0])) / scale_s, 1.0)
+        scale_J = 0.5 * model.train.mass_kg * speed**2 / MINIMUM_TIME_ENERGY_WEIGHT
+        ocp.minimize(ocp.integral(energy_terms(ocp, 0.0)["drawn_W"], scale_J))
     _common(ocp, settings)
     _finish(ocp, None)
     return ocp
@@ -415,17 +431,54 @@ class EcoResult:
     frame: Any
 
 
-def graded_lengths(length_m: float, interval_m: float, levels: int) -> np.ndarray:
+def graded_lengths(
+    length_m: float, interval_m: float, levels: int, start: bool = True, end: bool = True
+) -> np.ndarray:
     """Interval lengths over ``length_m``: about ``interval_m``, halved ``levels`` times
-    towards each end (two intervals of each length), where the run starts from and stops
-    at rest and the speed bends fastest along sigma."""
-    ends = np.repeat(interval_m / 2.0 ** np.arange(levels, 0, -1), 2)
-    middle_m = length_m - 2.0 * ends.sum()
-    if middle_m < 2.0 * interval_m:  # too short to grade
-        n = max(int(np.ceil(length_m / interval_m)), 4)
+    towards the start and the end (two intervals of each length), where the run starts
+    from and stops at rest and the speed bends fastest along sigma."""
+    half = np.repeat(interval_m / 2.0 ** np.arange(levels, 0, -1), 2)
+    head = half if start else half[:0]
+    tail = half[::-1] if end else half[:0]
+    middle_m = length_m - head.sum() - tail.sum()
+    if middle_m < interval_m:  # too short to grade
+        n = max(int(np.ceil(length_m / interval_m)), 1)
         return np.full(n, length_m / n)
     n = int(np.ceil(middle_m / interval_m))
-    return np.concatenate([ends, np.full(n, middle_m / n), ends[::-1]])
+    return np.concatenate([head, np.full(n, middle_m / n), tail])
+
+
+def _grid_at_limits(
+    ocp: TrainOcp, front_m: np.ndarray, sigma_m: np.ndarray, interval_m: float, levels: int
+) -> tuple[np.ndarray, list[int], list[float]]:
+    """A grid along sigma with a node where the front reaches each change of the speed
+    limit (a lower limit's start; a higher limit's start plus the train's length), placed
+    by the warm start's sigma there and pinned by an event (each segment has its own
+    length factor): the limit is then constant within every segment, and the constraint
+    at the node holds at the very chainage. Changes within ``2 interval_m`` of the ends or
+    of the previous node are left to the smoothed limit. The intervals' lengths, the
+    nodes (in intervals from the start) and their chainages."""
+    train, route = ocp.model.train, ocp.model.route
+    length = float(sum(v.length_m for v in train.vehicles))
+    pieces = sorted(route.speed_limits_mps)
+    changes = [
+        start if after < before else start + length
+        for (_, before), (start, after) in itertools.pairwise(pieces)
+        if after != before
+    ]
+    cuts, chainages = [], []
+    for c in sorted(changes):
+        at = float(np.interp(c, front_m, sigma_m))
+        last = cuts[-1] if cuts else 0.0
+        if at - last >= 2.0 * interval_m and sigma_m[-1] - at >= 2.0 * interval_m:
+            cuts.append(at)
+            chainages.append(c)
+    bounds = [0.0, *cuts, float(sigma_m[-1])]
+    parts, nodes = [], []
+    for n, (a, b) in enumerate(itertools.pairwise(bounds)):
+        parts.append(graded_lengths(b - a, interval_m, levels, start=n == 0, end=n == len(bounds) - 2))
+        nodes.append(sum(len(p) for p in parts))
+    return np.concatenate(parts), nodes[:-1], chainages
 
 
 def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSettings) -> tuple[Any, NlpResult]:
@@ -434,9 +487,13 @@ def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSetting
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
     if ocp.in_distance:
-        length_m = float(_sigma_m(warm, settings.rest_speed_mps)[-1])
+        sigma = _sigma_m(warm, settings.rest_speed_mps)
+        length_m = float(sigma[-1])
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
-        lengths = graded_lengths(length_m, interval_m, settings.end_refinement)
+        front = np.asarray(warm.positions_m[ocp.model.train.front_index])
+        lengths, nodes, chainages = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+        for node, chainage in zip(nodes, chainages, strict=True):
+            ocp.at_position(chainage, after_intervals=node, body=ocp.model.train.front_index)
         n = len(lengths)
         tr = transcribe(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
@@ -599,10 +656,16 @@ def _control_cells_s(tr: Any, res: NlpResult) -> np.ndarray:
 def _replay(
     model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
 ) -> tuple[Solution, np.ndarray]:
-    """The NLP's controls, piecewise constant on their cells (:func:`_control_cells_s`),
-    replayed by CVODES in one call, with the net energy drawn as a quadrature: the
-    trajectory, :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J)
-    at each sample."""
+    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
+    call, with the net energy drawn as a quadrature: the trajectory,
+    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
+    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
+    they are stretches of sigma (each collocation point's quadrature weight times its
+    interval's length), and the replay integrates the train's equations along sigma
+    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
+    every control acts where the NLP put it along the track, not when: a replay in time
+    drifts from the NLP's positions by the collocation error and holds a control a few
+    metres too long or short."""
     from rail_ocp.simulate.integrate import resolved
 
     settings = resolved(output or IntegratorSettings(), model)
@@ -611,7 +674,8 @@ def _replay(
     nx = model.nx
     # one cell in its own time tau in [0, 1] (the cell's length a parameter), the net energy
     # drawn a last state; CVODES starts afresh in every cell, at the controls' jumps
-    xe, h_s = ca.SX.sym("xe", nx + 1), ca.SX.sym("h_s")
+    along = tr.distance
+    xe, h_s = ca.SX.sym("xe", nx + 1 + along), ca.SX.sym("h_s")
     flows = ca.Function(
         "flows",
         [ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p],
@@ -627,11 +691,11 @@ def _replay(
     offset = tr.problem.voltage_offset_V
     offset_fn = None if offset is None else ca.Function("offset", [tr.problem.x], [offset])
     voltage_V = ocp.voltage_V if offset_fn is None else ocp.voltage_V + offset_fn(xe[:nx])
-    dae = {
-        "x": xe,
-        "p": ca.vertcat(ocp.p, u_sym, h_s),
-        "ode": h_s * flows(xe[:nx], voltage_V, ocp.brake_N, ocp.p),
-    }
+    rates = flows(xe[:nx], voltage_V, ocp.brake_N, ocp.p)
+    if along:  # [x, energy, time] along sigma
+        per_w = 1.0 / ca.sqrt(xe[tr.problem.speed_index] ** 2 + tr.problem.rest_speed_mps**2)
+        rates = ca.vertcat(rates, 1.0) * per_w
+    dae = {"x": xe, "p": ca.vertcat(ocp.p, u_sym, h_s), "ode": h_s * rates}
     # BDF: the motor's current is stiff (L / R of a TTOBench train: 0.05 s)
     opts = {
         "abstol": max(settings.atol, 1e-8),
@@ -641,20 +705,25 @@ def _replay(
     }
     frac = np.arange(1, SAMPLES_PER_CELL + 1) / SAMPLES_PER_CELL
     cell = ca.integrator("replay_cell", "cvodes", dae, 0.0, frac, opts)
-    x0, pu = ca.MX.sym("x0", nx + 1), ca.MX.sym("pu", ocp.p.numel() + 3)
+    x0, pu = ca.MX.sym("x0", nx + 1 + along), ca.MX.sym("pu", ocp.p.numel() + 3)
     xs = cell(x0=x0, p=pu)["xf"]
     step = ca.Function("replay_step", [x0, pu], [xs[:, -1], ca.vec(xs)])
-    cells = _control_cells_s(tr, res)
+    if along:
+        _, _, b_vec = _collocation(tr.d)
+        h_k = tr.h_k * res.time_factors[tr.interval_factor_index]
+        cells = np.concatenate([[0.0], np.cumsum((h_k[:, None] * b_vec[None, :]).ravel())])
+    else:
+        cells = _control_cells_s(tr, res)
     n_cells = len(cells) - 1
     volts = _column_controls(tr, res.voltage_V)[1:]
     brake = np.zeros(n_cells) if nlp.brake_N is None else nlp.brake_N[1:]
     params = np.vstack([np.repeat(model.p0[:, None], n_cells, axis=1), volts, brake, np.diff(cells)])
     try:
-        _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), 0.0), params)
+        _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), [0.0] * (1 + along)), params)
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed in the round trip: {str(exc).splitlines()[-1]}") from None
-    samples = np.array(samples).reshape(nx + 1, -1, order="F")
-    grid = (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
+    samples = np.array(samples).reshape(nx + 1 + along, -1, order="F")
+    grid = samples[-1] if along else (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
     volts, brake = np.repeat(volts, SAMPLES_PER_CELL), np.repeat(brake, SAMPLES_PER_CELL)
     if offset_fn is not None:
         volts = volts + np.array(offset_fn.map(volts.size)(samples[:nx])).ravel()
@@ -708,7 +777,10 @@ def _round_trip(
     _, finish_m = finish_point(model)
     start_m = float(nlp.positions_m[finish_point(model)[0]][0])
     short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - start_m)
-    at = finish_m - short_m
+    reached_m = float(np.max(rt.positions_m[finish_point(model)[0]]))
+    # a replay that stops short of that point is compared where it stopped, and says so
+    at = min(finish_m - short_m, reached_m - 1e-6)
+    short_m = finish_m - at
     t_rt, e_rt = _at_position(rt, energy_J, at)
     t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
     return (

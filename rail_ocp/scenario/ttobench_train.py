@@ -91,7 +91,7 @@ COPPER_LOSS = 0.05
 """Copper loss of the equivalent motor, as a fraction of the power, where the force and
 power limits meet (see the module docstring)."""
 
-TIME_CONSTANT_S = 0.05
+TIME_CONSTANT_S = 1.0
 """Electrical time constant ``L / R`` of the equivalent motor (see the module docstring)."""
 
 BACK_EMF_AT_TOP_SPEED_V = 1000.0
