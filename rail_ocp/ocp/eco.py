@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
@@ -345,27 +346,36 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
 
     copper = resistance_ohm / force_N_per_A**2  # R i^2 = copper F^2
 
+    f_max_N = force_N_per_A * train.current_max_A
+    a_N, b_Ns_per_m, c_Ns2_per_m2 = pt.davis
+
     def traction_N(v: float) -> float:
         top = force_N_per_A * (train.voltage_max_V - emf_V_per_mps * v) / resistance_ohm
         # the electrical power V i = F v + R i^2 at most the power limit
-        powered = 2.0 * power_W / (v + np.sqrt(v * v + 4.0 * copper * power_W))
-        return max(min(force_N_per_A * train.current_max_A, powered, top), 0.0)
+        powered = (
+            2.0 * power_W / (v + math.sqrt(v * v + 4.0 * copper * power_W)) if power_W < math.inf else top
+        )
+        return max(min(f_max_N, powered, top), 0.0)
 
-    resist_N = pt.resistance_N
+    def resist_N(v: float) -> float:  # PointTrain.resistance_N on floats (a sequential loop)
+        return a_N * math.tanh(v / pt.sign_speed_mps) + b_Ns_per_m * v + c_Ns2_per_m2 * v * v
 
-    v = np.zeros(points)
+    lim_list = v_lim.tolist()
+    vl = [0.0] * points
     for k in range(1, points):  # v dv/ds = a: a step in v^2
-        vk = v[k - 1]
+        vk = vl[k - 1]
         v2 = vk * vk + 2.0 * ds * (traction_N(max(vk, 0.1)) - resist_N(vk)) / mass
-        v[k] = min(np.sqrt(max(v2, 0.0)), v_lim[k])
-    v[-1] = 0.0
+        vl[k] = min(math.sqrt(max(v2, 0.0)), lim_list[k])
+    vl[-1] = 0.0
+    brake_N = train.brake_max_force_N
     for k in range(points - 1, 0, -1):
-        v2 = v[k] ** 2 + 2.0 * ds * (train.brake_max_force_N + resist_N(v[k])) / mass
-        v[k - 1] = min(v[k - 1], np.sqrt(v2))
+        v2 = vl[k] ** 2 + 2.0 * ds * (brake_N + resist_N(vl[k])) / mass
+        vl[k - 1] = min(vl[k - 1], math.sqrt(v2))
+    v = np.array(vl)
     v_mid = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
     t = np.concatenate([[0.0], np.cumsum(ds / v_mid)])
     accel = np.gradient(v, t)
-    force = mass * accel + np.array([resist_N(x) for x in v])
+    force = mass * accel + pt.resistance_N(v)
     current = np.clip(force / force_N_per_A, 0.0, train.current_max_A)
     brake = np.clip(-force, 0.0, train.brake_max_force_N)
     volts = np.clip(emf_V_per_mps * v + resistance_ohm * current, train.voltage_min_V, train.voltage_max_V)

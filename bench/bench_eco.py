@@ -1,0 +1,212 @@
+"""Wall time of ``railocp eco`` on a 48.5 km line, against the time-mode baseline, and its
+growth with the route's length (issue #17, "Speed").
+
+Usage::
+
+    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--out bench/results]
+
+What is measured
+----------------
+* ``railocp eco --route ttobench:00_var_speed_limit_100 --train ttobench:NL_Intercity_VIRM6
+  --trip-time 1541``: the whole command as a fresh subprocess (start-up, imports, the
+  flat-out warm start, building and solving the NLP, the round trip, writing the
+  results), median of ``--runs`` after one untimed warm-up; the energy, Ipopt's
+  iterations and the build and solve times are read from its ``eco_summary.json``;
+* ``python -c "import casadi, pandas, typer"`` interleaved with it: the floor under any
+  command on the same machine load;
+* the time-mode baseline, once: the same problem posed in time
+  (``EcoSettings(independent="time", interval_s=2)``, the state of issue #17 before the
+  distance mode), as a subprocess, for the ratio;
+* growth: the same train on the line repeated 1, 2 and 4 times end to end (its speed
+  limits repeated, the trip time 1541 s times the repeats), solved in one process: build
+  and solve time per kilometre.
+
+Results are printed and written to ``<out>/eco.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import cpu_model, git_state  # bench/ is on sys.path when run as a script
+
+HERE = Path(__file__).resolve().parent
+TARGET_S = 1.5
+ROUTE, TRAIN, TRIP_S = "ttobench:00_var_speed_limit_100", "ttobench:NL_Intercity_VIRM6", 1541.0
+
+BASELINE = f"""
+import json, sys, time
+t0 = time.perf_counter()
+from rail_ocp.cli import _model
+from rail_ocp.ocp.eco import EcoSettings, solve_eco
+model = _model({ROUTE!r}, {TRAIN!r}, None, None, "point")
+r = solve_eco(model, EcoSettings(independent="time", interval_s=2.0), trip_time_s={TRIP_S})
+s = r.summary
+print(json.dumps({{"wall_s": time.perf_counter() - t0, "energy_kWh": s["energy_kWh"],
+    "ipopt_iterations": s["ipopt_iterations"], "build_time_s": s["build_time_s"],
+    "solve_time_s": s["solve_time_s"], "ipopt_status": s["ipopt_status"]}}))
+"""
+
+
+def _railocp() -> str:
+    script = Path(sys.executable).with_name("railocp")
+    if not script.exists():
+        sys.exit(f"no railocp console script next to {sys.executable}: pip install -e . first")
+    return str(script)
+
+
+def _run(cmd: list[str]) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        sys.exit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}{proc.stdout}")
+    return elapsed, proc.stdout
+
+
+def _repeated_line(repeats: int) -> tuple[object, float]:
+    """The line's speed limits repeated ``repeats`` times end to end (a level line)."""
+    from rail_ocp.cli import _model
+    from rail_ocp.model.train_model import ModelOptions, TrainModel
+    from rail_ocp.scenario.loader import parse_route
+    from rail_ocp.simulate.integrate import finish_point
+
+    base = _model(ROUTE, TRAIN, None, None, "point")
+    route = base.route
+    start = float(base.initial_state()[0])
+    length = finish_point(base)[1] - start
+    limits = [
+        {"position_m": k * length + max(p - start, 0.0), "speed_mps": v}
+        for k in range(repeats)
+        for p, v in route.speed_limits_mps
+    ]
+    line = parse_route(
+        {
+            "route": {"name": f"{route.name} x{repeats}"},
+            "sections": [{"length_m": repeats * length}],
+            "speed_limits": limits,
+            "finish": {"body": "front"},
+        }
+    )
+    return TrainModel(base.train, line, ModelOptions(yaw=False)), repeats * length
+
+
+def _growth() -> list[dict[str, float]]:
+    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+
+    rows = []
+    for repeats in (1, 2, 4):
+        model, length_m = _repeated_line(repeats)
+        t0 = time.perf_counter()
+        s = solve_eco(model, EcoSettings(), trip_time_s=TRIP_S * repeats).summary
+        wall = time.perf_counter() - t0
+        km = length_m / 1000.0
+        rows.append(
+            {
+                "repeats": repeats,
+                "length_km": km,
+                "intervals": s["nlp_intervals"],
+                "ipopt_iterations": s["ipopt_iterations"],
+                "energy_kWh": s["energy_kWh"],
+                "build_time_s": s["build_time_s"],
+                "solve_time_s": s["solve_time_s"],
+                "wall_s": wall,
+                "solve_s_per_km": s["solve_time_s"] / km,
+                "wall_s_per_km": wall / km,
+            }
+        )
+        print(
+            f"  x{repeats}: {km:6.1f} km, {s['nlp_intervals']:5d} intervals, {s['ipopt_iterations']:3d} iterations, "
+            f"build {s['build_time_s']:.2f} s, solve {s['solve_time_s']:.2f} s ({s['solve_time_s'] / km * 1e3:.1f} ms/km), "
+            f"whole {wall:.2f} s ({wall / km * 1e3:.1f} ms/km), {s['energy_kWh']:.2f} kWh"
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=3, help="timed runs of the command")
+    parser.add_argument("--skip-baseline", action="store_true", help="do not run the (slow) time mode")
+    parser.add_argument("--out", type=Path, default=HERE / "results", help="directory for the JSON")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        eco_cmd = [_railocp(), "eco", "--route", ROUTE, "--train", TRAIN, "--trip-time", f"{TRIP_S:g}"]
+        eco_cmd += ["--out", tmp, "-q"]
+        floor_cmd = [sys.executable, "-c", "import casadi, pandas, typer"]
+        _run(eco_cmd), _run(floor_cmd)  # warm-up, untimed
+        load_before = os.getloadavg()
+        eco_s, floor_s = [], []
+        for _ in range(args.runs):
+            eco_s.append(_run(eco_cmd)[0])
+            floor_s.append(_run(floor_cmd)[0])
+        load_after = os.getloadavg()
+        summary = json.loads((Path(tmp) / "eco_summary.json").read_text())
+
+    median = statistics.median(eco_s)
+    print(f"railocp eco on {ROUTE} with {TRAIN} at {TRIP_S:g} s ({args.runs} runs):")
+    print(
+        f"  whole command: median {median:.2f} s (min {min(eco_s):.2f} s; target {TARGET_S} s), "
+        f"import floor {statistics.median(floor_s):.2f} s; load {load_before[0]:.2f} -> {load_after[0]:.2f}"
+    )
+    print(
+        f"  {summary['energy_kWh']:.2f} kWh, Ipopt {summary['ipopt_status']} in {summary['ipopt_iterations']} "
+        f"iterations, build {summary['build_time_s']:.2f} s, solve {summary['solve_time_s']:.2f} s, "
+        f"round trip: arrival {summary['roundtrip']['arrival_time_difference']:+.2e}, "
+        f"energy {summary['roundtrip']['energy_difference']:+.2e}"
+    )
+    baseline = None
+    if not args.skip_baseline:
+        wall, out = _run([sys.executable, "-c", BASELINE])
+        baseline = json.loads(out.strip().splitlines()[-1]) | {"subprocess_wall_s": wall}
+        print(
+            f"  time-mode baseline (interval 2 s), once: {wall:.1f} s, {baseline['energy_kWh']:.2f} kWh, "
+            f"{baseline['ipopt_iterations']} iterations: {wall / median:.0f} times the distance mode"
+        )
+    print("growth with the route's length (the line repeated end to end):")
+    growth = _growth()
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    record = {
+        "command": " ".join(["railocp", *eco_cmd[1:-3]]),
+        "runs_s": eco_s,
+        "median_s": median,
+        "target_s": TARGET_S,
+        "import_floor_median_s": statistics.median(floor_s),
+        "summary": {
+            k: summary[k]
+            for k in (
+                "energy_kWh",
+                "trip_time_s",
+                "regenerated_kWh",
+                "ipopt_status",
+                "ipopt_iterations",
+                "nlp_intervals",
+                "build_time_s",
+                "solve_time_s",
+                "roundtrip",
+            )
+        },
+        "time_mode_baseline": baseline,
+        "ratio_baseline_to_distance": None if baseline is None else baseline["subprocess_wall_s"] / median,
+        "growth": growth,
+        "load_average_before_after": [load_before[0], load_after[0]],
+        "cpu": cpu_model(),
+        "cpus": os.cpu_count(),
+        **git_state(),
+    }
+    path = args.out / "eco.json"
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
