@@ -113,3 +113,39 @@ def test_a_speed_bound_at_the_finish_slows_the_minimum_time_run(yaw_free_model, 
     assert 0.9 * v_finish * (1 - 1e-5) <= speed_end <= 0.9 * v_finish * (1 + 1e-8)
     assert res.time_s[-1] > t_flat + 1e-3
     assert res.voltage_V.min() < 0.5 * v_max  # it eased off somewhere
+
+
+def test_minimum_time_along_the_track_is_the_flat_out_run(yaw_free_model, flat_out):
+    # The same minimum-time problem posed along the track (TrainOcp(..., "distance")):
+    # the grid is in the pseudo-distance sigma, time a state; the optimum still runs
+    # flat out and arrives when the forward run at V_max does, within the same bound.
+    model, v_max = yaw_free_model, yaw_free_model.train.voltage_max_V
+    t_flat = flat_out.journey_time_s
+    rest_mps = 0.05  # v_eps: a tenth of the G-scale train's speed
+    ocp = TrainOcp(model, independent="distance", rest_speed_mps=rest_mps)
+    ocp.scale_states_like(flat_out)
+    ocp.minimize_time(scale=t_flat)
+    ocp.free_final_time((0.5, 2.0))
+    ocp.pass_position(finish_point(model)[1])
+
+    w = np.sqrt(np.asarray(flat_out.speed_mps) ** 2 + rest_mps**2)
+    sigma = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(flat_out.time_s))])
+    n = int(np.ceil(t_flat / INTERVAL_S))
+    tr = transcribe(ocp, n, sigma[-1] / n, 3, resolve_ipopt(IpoptSettings(), model))
+    at = sigma[-1] * tr.t_points / tr.t_points[-1]
+    states = np.vstack([np.interp(at, sigma, row) for row in flat_out.states])
+    guess_t = np.interp(at, sigma, flat_out.time_s)
+    res = tr.solve(
+        tr.guess(states, np.full(len(tr.t_voltage), 0.8 * v_max), None, np.array([1.05]), guess_t),
+        tr.bounds(),
+    )
+
+    assert res.status == "Solve_Succeeded"
+    assert np.all(res.voltage_V >= v_max - 0.01)
+    tolerance_s = LAG_MPS_PER_V * v_max * DAMPING_TIME_S / float(flat_out.speed_mps[-1])
+    assert abs(res.time_s[-1] - t_flat) <= tolerance_s
+    # time is a state: it starts at 0 and rises with sigma
+    assert res.column_time_s[0] == 0.0 and np.all(np.diff(res.column_time_s) > 0)
+    finish_body, finish_m = finish_point(model)
+    positions = ca.Function("positions", [model.x], [model.body_positions_expr(model.x)])
+    assert float(positions(res.states[:, -1])[finish_body]) == pytest.approx(finish_m, abs=1e-6)

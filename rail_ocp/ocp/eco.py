@@ -69,18 +69,17 @@ of speed for the force term)."""
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
 
-    The defaults come from mesh refinement (VIRM6, a 3 km level line at 25 m/s and 1.2
-    times the minimum time, and ``00_var_speed_limit_100`` at 1541 s; ``bench/bench_eco.py``
-    and ``tests/test_eco.py``): with degree 3 and five halvings at the ends, the energy on
-    the level line moves by 0.012 % from 100 m to 50 m intervals and by 0.0001 % from 50 m
-    to 25 m; on the 48.5 km line by 0.024 % from 200 m to 100 m. Without the halvings at
-    the ends (``end_refinement=0``) it moves by 0.4 % from 50 m to 25 m: starting from and
-    stopping at rest, the speed bends over ``v_eps^2 / (2 a)`` (a few metres), far below an
-    interval. Degree 2 converges more slowly (0.055 % from 100 m to 50 m on the level
-    line). ``v_eps`` = 5 m/s: 1 m/s needed a 1.7 % longer minimum time than the flat-out
-    run at 50 m intervals (the stop, resolved in sigma over ``v_eps t``), 5 m/s 0.27 %
-    without and 0.01 % with the end refinement; 2, 5 and 10 m/s give energies within
-    0.01 % of each other.
+    The defaults come from mesh refinement (VIRM6 on a 3 km level line at 25 m/s and 1.2
+    times the minimum time, ``tests/test_eco.py``; ``docs/performance.md``): with degree 3
+    and five halvings of the intervals towards each end, the energy moves by 0.006 % from
+    100 m to 50 m intervals and by 0.025 % from 50 m to 25 m; without the halvings
+    (``end_refinement=0``) by 0.39 % from 50 m to 25 m: starting from and stopping at rest,
+    the speed bends over ``v_eps^2 / (2 a)``, a few metres, far below an interval. 200 m,
+    at most 1/60 of the run, keeps a long line fast (``bench/bench_eco.py``).
+    ``v_eps`` = 5 m/s: with the halvings 2, 5 and 10 m/s give energies within 0.06 %;
+    without them 1 m/s left the minimum time 1.7 % above the flat-out run, 5 m/s 0.27 %.
+    Degree 2 solved the 48.5 km line 2.8 times faster but its energy on the level line
+    lies 0.08 % above degree 3's.
 
     Attributes
     ----------
