@@ -90,7 +90,7 @@ def _repeated_line(repeats: int) -> tuple[object, float]:
     ]
     line = parse_route(
         {
-            "route": {"name": f"{route.name} x{repeats}"},
+            "route": {"name": f"{route.name}_x{repeats}"},
             "sections": [{"length_m": repeats * length}],
             "speed_limits": limits,
             "finish": {"body": "front"},
