@@ -12,9 +12,23 @@ In the spirit of rockit, smaller and specific to trains::
 The states are the model's (yaw-free: nothing longitudinal depends on yaw); the controls are
 the track voltage and, where the train has brakes, the friction brake force. Expressions are
 CasADi SX in the declaration's symbols (``x``, ``voltage_V``, ``brake_N``, ``t_s``, ``p``)
-and the helpers built from them (``speed_mps``, ``front_m``, ``power_W``, ...). The
-independent variable is time; :mod:`rail_ocp.ocp.transcription` turns a declaration into
-one NLP.
+and the helpers built from them (``speed_mps``, ``front_m``, ``power_W``, ...).
+:mod:`rail_ocp.ocp.transcription` turns a declaration into one NLP.
+
+The independent variable is time (``TrainOcp(model)``) or a pseudo-distance ``sigma``
+along the track (``TrainOcp(model, independent="distance")``), in metres, with
+
+    dt / dsigma = 1 / w(v),    w(v) = sqrt(v^2 + v_eps^2)
+
+(``v`` the reference body's speed, ``v_eps`` = ``rest_speed_mps``). It is an exact change
+of the independent variable: the states obey ``dx/dsigma = f(x, u) / w``, a cost
+``integral(L dt)`` is ``integral(L / w dsigma)``, path constraints are unchanged. Where the
+train runs (``v >> v_eps``), sigma is the distance run, so the grid's nodes sit at nearly
+fixed chainages (speed limits, gradients and the optimum's switches fall where the grid
+is); at rest sigma advances as ``v_eps t``, so starting from and stopping at rest are
+regular (a pure distance formulation has ``dt/ds = 1/v``, singular at both ends). Time
+becomes one more state, ``t_s`` in the stage functions is that state, and the events'
+time windows constrain it at their node.
 """
 
 from __future__ import annotations
@@ -29,7 +43,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 
-__all__ = ["CostTerm", "PathConstraint", "PositionEvent", "TrainOcp", "state_scales"]
+__all__ = ["AuxControl", "CostTerm", "PathConstraint", "PositionEvent", "TrainOcp", "state_scales"]
 
 CONTROLS = ("voltage_V", "brake_N")
 BOUNDED = (*CONTROLS, "current_A")
@@ -40,6 +54,19 @@ class CostTerm:
     """``integral(integrand dt) / scale`` over the horizon."""
 
     integrand: ca.SX
+    scale: float
+
+
+@dataclass(frozen=True)
+class AuxControl:
+    """A control that enters costs and path constraints but not the model's equations (an
+    epigraph variable: a bound on a minimum of expressions, smooth where the minimum is
+    not), within ``[lower, upper]``, in units of ``scale`` in the NLP."""
+
+    name: str
+    symbol: ca.SX
+    lower: float
+    upper: float
     scale: float
 
 
@@ -91,21 +118,24 @@ class TrainOcp:
     model
         The train on its route, without yaw states (``ModelOptions(yaw=False)``).
     independent
-        ``"time"``; ``"distance"`` is declared for problems posed along the track and not
-        transcribed yet.
+        ``"time"``, or ``"distance"``: the pseudo-distance ``sigma`` of the module
+        docstring (the grid's intervals are then metres of sigma, the horizon's factor a
+        length factor, and the problem's time a state).
+    rest_speed_mps
+        ``v_eps`` of ``w(v) = sqrt(v^2 + v_eps^2)`` in distance mode: below this speed
+        sigma advances with time rather than with distance.
     """
 
-    def __init__(self, model: TrainModel, independent: str = "time") -> None:
-        if independent == "distance":
-            raise SettingsError(
-                "independent variable 'distance' is not implemented: declare the problem in time"
-            )
-        if independent != "time":
+    def __init__(self, model: TrainModel, independent: str = "time", rest_speed_mps: float = 1.0) -> None:
+        if not (rest_speed_mps > 0 and np.isfinite(rest_speed_mps)):
+            raise SettingsError(f"rest_speed_mps must be a positive number, got {rest_speed_mps}")
+        if independent not in ("time", "distance"):
             raise SettingsError(f"independent variable must be 'time' or 'distance', got {independent!r}")
         if model.options.yaw:
             raise SettingsError("an optimal-control problem is declared on the model without yaw states")
         self.model = model
         self.independent = independent
+        self.rest_speed_mps = float(rest_speed_mps)
         train = model.train
         sl = model.slices()
         self.x = ca.SX.sym("x", model.nx)
@@ -127,6 +157,7 @@ class TrainOcp:
         #: electrical power drawn from the track
         self.power_W = self.voltage_V * self.current_A
         self.costs: list[CostTerm] = []
+        self.aux_controls: list[AuxControl] = []
         self.control_change_weight = 0.0
         self.constraints: list[PathConstraint] = []
         self.events: list[PositionEvent] = []
@@ -138,6 +169,11 @@ class TrainOcp:
         self.initial_state = np.asarray(model.initial_state(), dtype=float)
         self.final_time_factor: tuple[float, float] = (1.0, 1.0)
         self.state_scale = np.ones(model.nx)
+        #: the time state's unit in distance mode
+        self.time_scale_s = 10.0
+        #: with a drive voltage (:meth:`drive_voltage`): the voltage is this plus the control
+        self.voltage_offset_V: ca.SX | None = None
+        self.drive_scale_V = 1.0
 
     # ------------------------------------------------------------ objective
     def integral(self, integrand: ca.SX | float, scale: float = 1.0) -> CostTerm:
@@ -161,6 +197,23 @@ class TrainOcp:
         self.control_change_weight = float(weight)
 
     # ------------------------------------------------------------ constraints
+    def control(self, name: str, lower: float, upper: float, scale: float = 1.0) -> ca.SX:
+        """A new auxiliary control (:class:`AuxControl`), for costs and path constraints."""
+        if name in BOUNDED or any(a.name == name for a in self.aux_controls):
+            raise SettingsError(f"the problem has a control named {name!r} already")
+        if not (np.isfinite(lower) and np.isfinite(upper) and lower <= upper):
+            raise SettingsError(f"bounds of {name} must be finite with lower <= upper, got {lower}, {upper}")
+        if not (scale > 0 and np.isfinite(scale)):
+            raise SettingsError(f"a control's scale must be a positive number, got {scale}")
+        symbol = ca.SX.sym(name)
+        self.aux_controls.append(AuxControl(name, symbol, float(lower), float(upper), float(scale)))
+        return symbol
+
+    @property
+    def aux_vector(self) -> ca.SX:
+        """The auxiliary controls' symbols, stacked."""
+        return ca.vertcat(*(a.symbol for a in self.aux_controls)) if self.aux_controls else ca.SX(0, 1)
+
     def bound(self, name: str, lower: float, upper: float) -> None:
         """Bounds on a control (``voltage_V``, ``brake_N``) or on every motor current
         (``current_A``, after the initial point)."""
@@ -208,14 +261,34 @@ class TrainOcp:
         window = None if no_later_than_s is None else (-np.inf, float(no_later_than_s))
         self.at_position(position_m, passed=True, time_s=window)
 
+    def drive_voltage(self, offset_V: ca.SX, scale_V: float) -> None:
+        """Make the control the *drive voltage* ``u``: the track voltage is
+        ``voltage_V = u + offset_V(x)``, with ``offset_V`` an expression of the states (a
+        motor's back-emf: then ``u`` sets the current, and the force, independently of the
+        speed, as a force-controlled train). The voltage's bounds become path constraints;
+        ``scale_V`` is ``u``'s unit (for the back-emf: the resistance times the current
+        limit)."""
+        if not (scale_V > 0 and np.isfinite(scale_V)):
+            raise SettingsError(f"a drive voltage's scale must be a positive number, got {scale_V}")
+        if ca.depends_on(ca.SX(offset_V), ca.vertcat(self.voltage_V, self.brake_N, self.t_s)):
+            raise SettingsError("a drive voltage's offset is a function of the states only")
+        self.voltage_offset_V = ca.SX(offset_V)
+        self.drive_scale_V = float(scale_V)
+
     def start_at(self, state: np.ndarray) -> None:
         """The initial state (default: the model's, at rest at the start)."""
         self.initial_state = np.asarray(state, dtype=float).copy()
 
     # ------------------------------------------------------------ time and scaling
+    @property
+    def in_distance(self) -> bool:
+        """Whether the independent variable is the pseudo-distance sigma."""
+        return self.independent == "distance"
+
     def free_final_time(self, factor_bounds: tuple[float, float] = (0.05, 20.0)) -> None:
-        """Let the horizon's duration vary between the given multiples of its nominal
-        length (the intervals' count times their length)."""
+        """Let the horizon's duration (in distance mode: its length in sigma) vary between
+        the given multiples of its nominal length (the intervals' count times their
+        length)."""
         lo, hi = factor_bounds
         if not 0 < lo <= hi:
             raise SettingsError(f"time factor bounds must satisfy 0 < lower <= upper, got {factor_bounds}")
@@ -240,23 +313,29 @@ class TrainOcp:
     def scale_states_like(self, solution: Solution) -> None:
         """Scale every state by its largest magnitude along a trajectory (a warm start), with
         floors, so that deflections (1e-4 m on the G-scale train, 1e-2 m full scale),
-        currents and chainages are all of order one in the NLP."""
+        currents and chainages are all of order one in the NLP. The time state (distance
+        mode) is scaled like the chainage, in units of at most 100 s."""
         self.scale_states(state_scales(self.model, solution))
+        self.time_scale_s = min(max(1.0, float(solution.time_s[-1])), 100.0)
 
     def copy(self) -> TrainOcp:
         """An independent copy (events, costs and bounds its own)."""
         twin = copy.copy(self)
-        twin.costs, twin.constraints, twin.events = (
+        twin.costs, twin.constraints, twin.events, twin.aux_controls = (
             list(self.costs),
             list(self.constraints),
             list(self.events),
+            list(self.aux_controls),
         )
         twin.bounds = dict(self.bounds)
         return twin
 
     @property
     def voltage_scale_V(self) -> float:
-        """The voltage variable's unit: the width of its bounds."""
+        """The voltage variable's unit: the width of its bounds (with a drive voltage: the
+        drive voltage's scale)."""
+        if self.voltage_offset_V is not None:
+            return self.drive_scale_V
         lo, hi = self.bounds["voltage_V"]
         return hi - lo if hi > lo else max(abs(hi), 1.0)
 
