@@ -28,6 +28,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -40,6 +41,7 @@ from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
+from rail_ocp.ocp.timetable import PassingPoint
 from rail_ocp.ocp.transcription import NlpResult, transcribe
 from rail_ocp.ocp.transcription import collocation_coefficients as _collocation
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
@@ -217,10 +219,11 @@ the Jacobian at the last node): on a 3 km level line Ipopt then stopped at a sta
 with the brake on all the way, 63 % slower than the flat-out run."""
 
 
-def _finish(ocp: TrainOcp, trip_time_s: float | None) -> None:
-    """At the finish, at rest, no later than ``trip_time_s``."""
+def _finish(ocp: TrainOcp, trip_time_s: float | None, earliest_s: float | None = None) -> None:
+    """At the finish, at rest, no later than ``trip_time_s`` (and no earlier than ``earliest_s``)."""
     body, finish_m = finish_point(ocp.model)
-    window = None if trip_time_s is None else (-np.inf, float(trip_time_s))
+    lo = -np.inf if earliest_s is None else float(earliest_s)
+    window = None if trip_time_s is None else (lo, float(trip_time_s))
     ocp.at_position(finish_m, passed=False, time_s=window, speed_mps=(0.0, STOP_SPEED_MPS), body=body)
 
 
@@ -228,8 +231,15 @@ def _declaration(model: TrainModel, settings: EcoSettings) -> TrainOcp:
     return TrainOcp(model, settings.independent, settings.rest_speed_mps)
 
 
-def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, scale_J: float) -> TrainOcp:
-    """The energy-optimal problem: least net energy, at the finish at rest by ``trip_time_s``.
+def eco_problem(
+    model: TrainModel,
+    trip_time_s: float,
+    settings: EcoSettings,
+    scale_J: float,
+    earliest_arrival_s: float | None = None,
+) -> TrainOcp:
+    """The energy-optimal problem: least net energy, at the finish at rest by ``trip_time_s``
+    (and not before ``earliest_arrival_s``).
 
     In distance mode the regenerative brake's power is a control of its own, ``r``, below
     each term of its minimum (``r <= B v``, ``r <= F_reg v``, ``r <= P_reg``): the credit
@@ -251,7 +261,7 @@ def eco_problem(model: TrainModel, trip_time_s: float, settings: EcoSettings, sc
         terms = energy_terms(ocp)
         ocp.minimize(ocp.integral(terms["drawn_W"] - terms["regen_W"], scale_J))
     _common(ocp, settings)
-    _finish(ocp, trip_time_s)
+    _finish(ocp, trip_time_s, earliest_arrival_s)
     return ocp
 
 
@@ -428,7 +438,43 @@ def graded_lengths(length_m: float, interval_m: float, levels: int) -> np.ndarra
     return np.concatenate([ends, np.full(n, middle_m / n), ends[::-1]])
 
 
-def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSettings) -> tuple[Any, NlpResult]:
+def _pin_passing(
+    ocp: TrainOcp, passing: Sequence[PassingPoint], nodes: np.ndarray, warm_nodes: np.ndarray, warm: Solution
+) -> TrainOcp:
+    """``ocp`` with an event at each passing point, pinned to the grid node nearest to where
+    the warm start passes it (``nodes``: the grid's node coordinates, ``warm_nodes``: the
+    same coordinate along the warm start, time or sigma)."""
+    if not passing:
+        return ocp
+    ocp = ocp.copy()
+    front = ocp.model.train.front_index
+    front_m = np.asarray(warm.positions_m[front])
+    taken: set[int] = set()
+    for point in passing:
+        at = float(np.interp(point.position_m, front_m, warm_nodes))
+        k = int(np.clip(np.argmin(np.abs(nodes - at)), 1, len(nodes) - 2))
+        while k in taken and k < len(nodes) - 2:
+            k += 1
+        if k in taken:
+            raise SettingsError(f"the grid is too coarse for a timing point at {point.position_m:.6g} m")
+        taken.add(k)
+        ocp.at_position(
+            point.position_m,
+            after_intervals=k,
+            time_s=point.time_window_s,
+            speed_mps=point.speed_mps,
+            body=front,
+        )
+    return ocp
+
+
+def _solve(
+    ocp: TrainOcp,
+    warm: Solution,
+    nominal_s: float,
+    settings: EcoSettings,
+    passing: Sequence[PassingPoint] = (),
+) -> tuple[Any, NlpResult]:
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
@@ -438,12 +484,16 @@ def _solve(ocp: TrainOcp, warm: Solution, nominal_s: float, settings: EcoSetting
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
         lengths = graded_lengths(length_m, interval_m, settings.end_refinement)
         n = len(lengths)
+        nodes = np.concatenate([[0.0], np.cumsum(lengths)])
+        ocp = _pin_passing(ocp, passing, nodes, _sigma_m(warm, settings.rest_speed_mps), warm)
         tr = transcribe(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
         w0 = _guess_along(tr, warm, settings.rest_speed_mps)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
+        nodes = np.arange(n + 1) * warm.time_s[-1] / n
+        ocp = _pin_passing(ocp, passing, nodes, np.asarray(warm.time_s), warm)
         tr = transcribe(ocp, n, nominal_s / n, settings.degree, ipopt)
         w0 = _guess_on_grid(tr, warm, warm.time_s[-1])
     t0 = time.perf_counter()
@@ -734,6 +784,8 @@ def solve_eco(
     time_reserve: float | None = None,
     minimum_time: bool = False,
     output: IntegratorSettings | None = None,
+    passing: Sequence[PassingPoint] = (),
+    earliest_arrival_s: float | None = None,
 ) -> EcoResult:
     """The minimum running time and/or the energy-optimal run, with its round trip.
 
@@ -751,6 +803,11 @@ def solve_eco(
         Or: only the minimum running time.
     output
         The round trip's integrator settings.
+    passing
+        Timing points on the way (:class:`~rail_ocp.ocp.timetable.PassingPoint`: the
+        front passes within a time window and speed bounds), for the energy-optimal run.
+    earliest_arrival_s
+        Arrive no earlier than this (s), for the energy-optimal run.
     """
     if sum(x is not None and x is not False for x in (trip_time_s, time_reserve, minimum_time or None)) != 1:
         raise SettingsError("give exactly one of a trip time, a time reserve or minimum time")
@@ -773,8 +830,8 @@ def solve_eco(
             log.warning("trip time %.1f s is below the flat-out run's %.1f s", trip_time_s, flat.time_s[-1])
         # the kinetic energy at the top speed of the flat-out run: the energy's order
         scale_J = max(0.5 * model.train.mass_kg * float(flat.speed_mps.max()) ** 2, 1.0)
-        ocp = eco_problem(model, trip_time_s, settings, scale_J)
-        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings)
+        ocp = eco_problem(model, trip_time_s, settings, scale_J, earliest_arrival_s)
+        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings, passing)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
     nlp = _nlp_solution(model, tr, res)
