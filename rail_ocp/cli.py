@@ -694,6 +694,66 @@ ReserveOpt = Annotated[
 ]
 
 
+JourneyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--journey",
+        help=_h(
+            "A timetable: ttobench:<ID> or a TTOBench journey .json (timing points, stops); "
+            "the track is the journey's."
+        ),
+    ),
+]
+DwellOpt = Annotated[
+    float,
+    _checked(
+        "--min-dwell", help="Shortest stand at an intermediate station [s] (with --journey).", lo=0, hi=1e5
+    ),
+]
+
+
+def _eco_journey(
+    spec: str,
+    train: str,
+    wagons: int | None,
+    load: str | None,
+    fidelity: str,
+    settings: Any,
+    min_dwell_s: float,
+    out: Path,
+    dt: float | None,
+    quiet: bool,
+) -> None:
+    """``railocp eco --journey``: every leg of a timetable, energy-optimal."""
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.model.train_model import ModelOptions
+    from rail_ocp.ocp.eco_journey import solve_journey
+    from rail_ocp.scenario.consist import load_consist
+    from rail_ocp.scenario.journey import load_journey
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    with _results(out, "eco_summary.json", quiet) as rs:
+        timetable = load_journey(spec)
+        consist = load_consist(train, wagons=wagons, load=load, fidelity=fidelity)
+        result = solve_journey(
+            consist,
+            timetable,
+            settings,
+            ModelOptions(yaw=fidelity == "multibody"),
+            min_dwell_s,
+            IntegratorSettings(dt_s=dt),
+        )
+        write_csv(result.frame, rs.path("eco.csv"))
+        rs.summary = result.summary
+    if not quiet:
+        s = result.summary
+        legs = "; ".join(
+            f"leg {r['leg']}: {r['departure_s']:.0f}-{r['arrival_s']:.0f} s, {r['energy_kWh']:.2f} kWh"
+            for r in s["legs"]
+        )
+        console.print(f"{s['journey']}: {s['energy_kWh']:.2f} kWh, arrival {s['trip_time_s']:.1f} s ({legs})")
+
+
 @app.command()
 @_fail_cleanly
 def eco(
@@ -716,6 +776,8 @@ def eco(
             hi=10000,
         ),
     ] = None,
+    journey: JourneyOpt = None,
+    min_dwell: DwellOpt = 0.0,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -727,13 +789,21 @@ def eco(
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
+    settings = EcoSettings() if interval is None else EcoSettings(interval_m=interval)
+    if journey is not None:
+        if trip_time is not None or time_reserve is not None or minimum_time:
+            raise SettingsError(
+                "--journey sets the times: give no --trip-time, --time-reserve or --minimum-time"
+            )
+        _eco_journey(journey, train, wagons, load, fidelity, settings, min_dwell, out, dt, quiet)
+        return
     if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
-        raise SettingsError("give exactly one of --trip-time, --time-reserve or --minimum-time")
+        raise SettingsError("give exactly one of --trip-time, --time-reserve, --minimum-time or --journey")
     with _results(out, "eco_summary.json", quiet) as rs:
         model = _model(route, train, wagons, load, fidelity)
         result = solve_eco(
             model,
-            EcoSettings() if interval is None else EcoSettings(interval_m=interval),
+            settings,
             trip_time_s=trip_time,
             time_reserve=None if time_reserve is None else time_reserve / 100.0,
             minimum_time=minimum_time,
