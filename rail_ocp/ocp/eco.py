@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -70,18 +71,17 @@ of speed for the force term)."""
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
 
-    The defaults come from mesh refinement (VIRM6, a 3 km level line at 25 m/s and 1.2
-    times the minimum time, and ``00_var_speed_limit_100`` at 1541 s; ``bench/bench_eco.py``
-    and ``tests/test_eco.py``): with degree 3 and five halvings at the ends, the energy on
-    the level line moves by 0.012 % from 100 m to 50 m intervals and by 0.0001 % from 50 m
-    to 25 m; on the 48.5 km line by 0.024 % from 200 m to 100 m. Without the halvings at
-    the ends (``end_refinement=0``) it moves by 0.4 % from 50 m to 25 m: starting from and
-    stopping at rest, the speed bends over ``v_eps^2 / (2 a)`` (a few metres), far below an
-    interval. Degree 2 converges more slowly (0.055 % from 100 m to 50 m on the level
-    line). ``v_eps`` = 5 m/s: 1 m/s needed a 1.7 % longer minimum time than the flat-out
-    run at 50 m intervals (the stop, resolved in sigma over ``v_eps t``), 5 m/s 0.27 %
-    without and 0.01 % with the end refinement; 2, 5 and 10 m/s give energies within
-    0.01 % of each other.
+    The defaults come from mesh refinement (VIRM6 on a 3 km level line at 25 m/s and 1.2
+    times the minimum time, ``tests/test_eco.py``; ``docs/performance.md``): with degree 3
+    and five halvings of the intervals towards each end, the energy moves by 0.006 % from
+    100 m to 50 m intervals and by 0.025 % from 50 m to 25 m; without the halvings
+    (``end_refinement=0``) by 0.39 % from 50 m to 25 m: starting from and stopping at rest,
+    the speed bends over ``v_eps^2 / (2 a)``, a few metres, far below an interval. 200 m,
+    at most 1/60 of the run, keeps a long line fast (``bench/bench_eco.py``).
+    ``v_eps`` = 5 m/s: with the halvings 2, 5 and 10 m/s give energies within 0.06 %;
+    without them 1 m/s left the minimum time 1.7 % above the flat-out run, 5 m/s 0.27 %.
+    Degree 2 solved the 48.5 km line 2.8 times faster but its energy on the level line
+    lies 0.08 % above degree 3's.
 
     Attributes
     ----------
@@ -265,10 +265,26 @@ def eco_problem(
     return ocp
 
 
+MINIMUM_TIME_ENERGY_WEIGHT = 1e-4
+"""Weight of the energy in the minimum-time problem (see :func:`minimum_time_problem`)."""
+
+
 def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: float) -> TrainOcp:
-    """The minimum running time, under the same limits."""
+    """The minimum running time, under the same limits.
+
+    In distance mode with :data:`MINIMUM_TIME_ENERGY_WEIGHT` times the energy drawn (in
+    units of the kinetic energy at the speed ``length / scale_s``): without it, wherever
+    the train holds a limit, any split between traction and brake with the same net force
+    is optimal, and Ipopt returned one that fights itself from point to point (5 kA and
+    130 kN, then 1 kA and 16 kN), which the round trip, through the motor's lag, turned into
+    a 0.1 m/s excess over the limit."""
     ocp = _declaration(model, settings)
     ocp.minimize_time(scale_s)
+    if ocp.in_distance:
+        _, finish_m = finish_point(model)
+        speed = max(abs(finish_m - float(model.initial_state()[0])) / scale_s, 1.0)
+        scale_J = 0.5 * model.train.mass_kg * speed**2 / MINIMUM_TIME_ENERGY_WEIGHT
+        ocp.minimize(ocp.integral(energy_terms(ocp, 0.0)["drawn_W"], scale_J))
     _common(ocp, settings)
     _finish(ocp, None)
     return ocp
@@ -339,27 +355,36 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
 
     copper = resistance_ohm / force_N_per_A**2  # R i^2 = copper F^2
 
+    f_max_N = force_N_per_A * train.current_max_A
+    a_N, b_Ns_per_m, c_Ns2_per_m2 = pt.davis
+
     def traction_N(v: float) -> float:
         top = force_N_per_A * (train.voltage_max_V - emf_V_per_mps * v) / resistance_ohm
         # the electrical power V i = F v + R i^2 at most the power limit
-        powered = 2.0 * power_W / (v + np.sqrt(v * v + 4.0 * copper * power_W))
-        return max(min(force_N_per_A * train.current_max_A, powered, top), 0.0)
+        powered = (
+            2.0 * power_W / (v + math.sqrt(v * v + 4.0 * copper * power_W)) if power_W < math.inf else top
+        )
+        return max(min(f_max_N, powered, top), 0.0)
 
-    resist_N = pt.resistance_N
+    def resist_N(v: float) -> float:  # PointTrain.resistance_N on floats (a sequential loop)
+        return a_N * math.tanh(v / pt.sign_speed_mps) + b_Ns_per_m * v + c_Ns2_per_m2 * v * v
 
-    v = np.zeros(points)
+    lim_list = v_lim.tolist()
+    vl = [0.0] * points
     for k in range(1, points):  # v dv/ds = a: a step in v^2
-        vk = v[k - 1]
+        vk = vl[k - 1]
         v2 = vk * vk + 2.0 * ds * (traction_N(max(vk, 0.1)) - resist_N(vk)) / mass
-        v[k] = min(np.sqrt(max(v2, 0.0)), v_lim[k])
-    v[-1] = 0.0
+        vl[k] = min(math.sqrt(max(v2, 0.0)), lim_list[k])
+    vl[-1] = 0.0
+    brake_N = train.brake_max_force_N
     for k in range(points - 1, 0, -1):
-        v2 = v[k] ** 2 + 2.0 * ds * (train.brake_max_force_N + resist_N(v[k])) / mass
-        v[k - 1] = min(v[k - 1], np.sqrt(v2))
+        v2 = vl[k] ** 2 + 2.0 * ds * (brake_N + resist_N(vl[k])) / mass
+        vl[k - 1] = min(vl[k - 1], math.sqrt(v2))
+    v = np.array(vl)
     v_mid = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
     t = np.concatenate([[0.0], np.cumsum(ds / v_mid)])
     accel = np.gradient(v, t)
-    force = mass * accel + np.array([resist_N(x) for x in v])
+    force = mass * accel + pt.resistance_N(v)
     current = np.clip(force / force_N_per_A, 0.0, train.current_max_A)
     brake = np.clip(-force, 0.0, train.brake_max_force_N)
     volts = np.clip(emf_V_per_mps * v + resistance_ohm * current, train.voltage_min_V, train.voltage_max_V)
@@ -425,17 +450,54 @@ class EcoResult:
     frame: Any
 
 
-def graded_lengths(length_m: float, interval_m: float, levels: int) -> np.ndarray:
+def graded_lengths(
+    length_m: float, interval_m: float, levels: int, start: bool = True, end: bool = True
+) -> np.ndarray:
     """Interval lengths over ``length_m``: about ``interval_m``, halved ``levels`` times
-    towards each end (two intervals of each length), where the run starts from and stops
-    at rest and the speed bends fastest along sigma."""
-    ends = np.repeat(interval_m / 2.0 ** np.arange(levels, 0, -1), 2)
-    middle_m = length_m - 2.0 * ends.sum()
-    if middle_m < 2.0 * interval_m:  # too short to grade
-        n = max(int(np.ceil(length_m / interval_m)), 4)
+    towards the start and the end (two intervals of each length), where the run starts
+    from and stops at rest and the speed bends fastest along sigma."""
+    half = np.repeat(interval_m / 2.0 ** np.arange(levels, 0, -1), 2)
+    head = half if start else half[:0]
+    tail = half[::-1] if end else half[:0]
+    middle_m = length_m - head.sum() - tail.sum()
+    if middle_m < interval_m:  # too short to grade
+        n = max(int(np.ceil(length_m / interval_m)), 1)
         return np.full(n, length_m / n)
     n = int(np.ceil(middle_m / interval_m))
-    return np.concatenate([ends, np.full(n, middle_m / n), ends[::-1]])
+    return np.concatenate([head, np.full(n, middle_m / n), tail])
+
+
+def _grid_at_limits(
+    ocp: TrainOcp, front_m: np.ndarray, sigma_m: np.ndarray, interval_m: float, levels: int
+) -> tuple[np.ndarray, list[int], list[float]]:
+    """A grid along sigma with a node where the front reaches each change of the speed
+    limit (a lower limit's start; a higher limit's start plus the train's length), placed
+    by the warm start's sigma there and pinned by an event (each segment has its own
+    length factor): the limit is then constant within every segment, and the constraint
+    at the node holds at the very chainage. Changes within ``2 interval_m`` of the ends or
+    of the previous node are left to the smoothed limit. The intervals' lengths, the
+    nodes (in intervals from the start) and their chainages."""
+    train, route = ocp.model.train, ocp.model.route
+    length = float(sum(v.length_m for v in train.vehicles))
+    pieces = sorted(route.speed_limits_mps)
+    changes = [
+        start if after < before else start + length
+        for (_, before), (start, after) in itertools.pairwise(pieces)
+        if after != before
+    ]
+    cuts, chainages = [], []
+    for c in sorted(changes):
+        at = float(np.interp(c, front_m, sigma_m))
+        last = cuts[-1] if cuts else 0.0
+        if at - last >= 2.0 * interval_m and sigma_m[-1] - at >= 2.0 * interval_m:
+            cuts.append(at)
+            chainages.append(c)
+    bounds = [0.0, *cuts, float(sigma_m[-1])]
+    parts, nodes = [], []
+    for n, (a, b) in enumerate(itertools.pairwise(bounds)):
+        parts.append(graded_lengths(b - a, interval_m, levels, start=n == 0, end=n == len(bounds) - 2))
+        nodes.append(sum(len(p) for p in parts))
+    return np.concatenate(parts), nodes[:-1], chainages
 
 
 def _pin_passing(
@@ -480,9 +542,13 @@ def _solve(
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
     if ocp.in_distance:
-        length_m = float(_sigma_m(warm, settings.rest_speed_mps)[-1])
+        sigma = _sigma_m(warm, settings.rest_speed_mps)
+        length_m = float(sigma[-1])
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
-        lengths = graded_lengths(length_m, interval_m, settings.end_refinement)
+        front = np.asarray(warm.positions_m[ocp.model.train.front_index])
+        lengths, nodes, chainages = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+        for node, chainage in zip(nodes, chainages, strict=True):
+            ocp.at_position(chainage, after_intervals=node, body=ocp.model.train.front_index)
         n = len(lengths)
         nodes = np.concatenate([[0.0], np.cumsum(lengths)])
         ocp = _pin_passing(ocp, passing, nodes, _sigma_m(warm, settings.rest_speed_mps), warm)
@@ -649,10 +715,16 @@ def _control_cells_s(tr: Any, res: NlpResult) -> np.ndarray:
 def _replay(
     model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
 ) -> tuple[Solution, np.ndarray]:
-    """The NLP's controls, piecewise constant on their cells (:func:`_control_cells_s`),
-    replayed by CVODES in one call, with the net energy drawn as a quadrature: the
-    trajectory, :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J)
-    at each sample."""
+    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
+    call, with the net energy drawn as a quadrature: the trajectory,
+    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
+    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
+    they are stretches of sigma (each collocation point's quadrature weight times its
+    interval's length), and the replay integrates the train's equations along sigma
+    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
+    every control acts where the NLP put it along the track, not when: a replay in time
+    drifts from the NLP's positions by the collocation error and holds a control a few
+    metres too long or short."""
     from rail_ocp.simulate.integrate import resolved
 
     settings = resolved(output or IntegratorSettings(), model)
@@ -661,7 +733,8 @@ def _replay(
     nx = model.nx
     # one cell in its own time tau in [0, 1] (the cell's length a parameter), the net energy
     # drawn a last state; CVODES starts afresh in every cell, at the controls' jumps
-    xe, h_s = ca.SX.sym("xe", nx + 1), ca.SX.sym("h_s")
+    along = tr.distance
+    xe, h_s = ca.SX.sym("xe", nx + 1 + along), ca.SX.sym("h_s")
     flows = ca.Function(
         "flows",
         [ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p],
@@ -677,11 +750,11 @@ def _replay(
     offset = tr.problem.voltage_offset_V
     offset_fn = None if offset is None else ca.Function("offset", [tr.problem.x], [offset])
     voltage_V = ocp.voltage_V if offset_fn is None else ocp.voltage_V + offset_fn(xe[:nx])
-    dae = {
-        "x": xe,
-        "p": ca.vertcat(ocp.p, u_sym, h_s),
-        "ode": h_s * flows(xe[:nx], voltage_V, ocp.brake_N, ocp.p),
-    }
+    rates = flows(xe[:nx], voltage_V, ocp.brake_N, ocp.p)
+    if along:  # [x, energy, time] along sigma
+        per_w = 1.0 / ca.sqrt(xe[tr.problem.speed_index] ** 2 + tr.problem.rest_speed_mps**2)
+        rates = ca.vertcat(rates, 1.0) * per_w
+    dae = {"x": xe, "p": ca.vertcat(ocp.p, u_sym, h_s), "ode": h_s * rates}
     # BDF: the motor's current is stiff (L / R of a TTOBench train: 0.05 s)
     opts = {
         "abstol": max(settings.atol, 1e-8),
@@ -691,20 +764,25 @@ def _replay(
     }
     frac = np.arange(1, SAMPLES_PER_CELL + 1) / SAMPLES_PER_CELL
     cell = ca.integrator("replay_cell", "cvodes", dae, 0.0, frac, opts)
-    x0, pu = ca.MX.sym("x0", nx + 1), ca.MX.sym("pu", ocp.p.numel() + 3)
+    x0, pu = ca.MX.sym("x0", nx + 1 + along), ca.MX.sym("pu", ocp.p.numel() + 3)
     xs = cell(x0=x0, p=pu)["xf"]
     step = ca.Function("replay_step", [x0, pu], [xs[:, -1], ca.vec(xs)])
-    cells = _control_cells_s(tr, res)
+    if along:
+        _, _, b_vec = _collocation(tr.d)
+        h_k = tr.h_k * res.time_factors[tr.interval_factor_index]
+        cells = np.concatenate([[0.0], np.cumsum((h_k[:, None] * b_vec[None, :]).ravel())])
+    else:
+        cells = _control_cells_s(tr, res)
     n_cells = len(cells) - 1
     volts = _column_controls(tr, res.voltage_V)[1:]
     brake = np.zeros(n_cells) if nlp.brake_N is None else nlp.brake_N[1:]
     params = np.vstack([np.repeat(model.p0[:, None], n_cells, axis=1), volts, brake, np.diff(cells)])
     try:
-        _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), 0.0), params)
+        _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), [0.0] * (1 + along)), params)
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed in the round trip: {str(exc).splitlines()[-1]}") from None
-    samples = np.array(samples).reshape(nx + 1, -1, order="F")
-    grid = (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
+    samples = np.array(samples).reshape(nx + 1 + along, -1, order="F")
+    grid = samples[-1] if along else (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
     volts, brake = np.repeat(volts, SAMPLES_PER_CELL), np.repeat(brake, SAMPLES_PER_CELL)
     if offset_fn is not None:
         volts = volts + np.array(offset_fn.map(volts.size)(samples[:nx])).ravel()
@@ -758,7 +836,10 @@ def _round_trip(
     _, finish_m = finish_point(model)
     start_m = float(nlp.positions_m[finish_point(model)[0]][0])
     short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - start_m)
-    at = finish_m - short_m
+    reached_m = float(np.max(rt.positions_m[finish_point(model)[0]]))
+    # a replay that stops short of that point is compared where it stopped, and says so
+    at = min(finish_m - short_m, reached_m - 1e-6)
+    short_m = finish_m - at
     t_rt, e_rt = _at_position(rt, energy_J, at)
     t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
     return (
