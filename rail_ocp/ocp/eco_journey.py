@@ -20,7 +20,7 @@ import numpy as np
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.ocp.eco import EcoResult, EcoSettings, solve_eco
-from rail_ocp.ocp.timetable import Leg, PassingPoint, departure_time_s, plan_legs
+from rail_ocp.ocp.timetable import Leg, PassingPoint, check_reachable, departure_time_s, plan_legs
 from rail_ocp.scenario.types import Journey, Train
 from rail_ocp.simulate.integrate import IntegratorSettings
 
@@ -90,6 +90,8 @@ def solve_journey(
 
     options = ModelOptions(yaw=False) if options is None else options
     legs = plan_legs(journey, min_dwell_s)
+    top = np.inf if train.limits is None else train.limits.speed_max_mps
+    check_reachable(journey, top)
     results: list[EcoResult] = []
     frames, rows = [], []
     arrival: float | None = None

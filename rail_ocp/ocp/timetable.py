@@ -20,14 +20,15 @@ joint optimum: :func:`plan_legs` says so in :attr:`Leg.coupled`.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 from rail_ocp.errors import SettingsError
-from rail_ocp.scenario.types import Journey, TimingPoint
+from rail_ocp.scenario.types import Journey, Route, TimingPoint
 
-__all__ = ["Leg", "PassingPoint", "departure_time_s", "plan_legs"]
+__all__ = ["Leg", "PassingPoint", "check_reachable", "departure_time_s", "plan_legs", "running_time_bound_s"]
 
 
 @dataclass(frozen=True)
@@ -155,3 +156,46 @@ def departure_time_s(leg: Leg, previous_arrival_s: float | None) -> float:
             f"the train arrives at {previous_arrival_s:.1f} s and stands at least {leg.min_dwell_s:g} s"
         )
     return t
+
+
+def running_time_bound_s(route: Route, start_m: float, end_m: float, top_speed_mps: float = np.inf) -> float:
+    """A lower bound on the time to run from ``start_m`` to ``end_m``: the distance at the
+    speed limit (or the train's top speed, where lower) all the way, ``integral(ds / v_max)``.
+    No train that keeps the limits is faster."""
+    cuts = [pos for pos, _ in route.speed_limits_mps if start_m < pos < end_m]
+    edges = np.array([start_m, *cuts, end_m], dtype=float)
+    total = 0.0
+    for a, b in itertools.pairwise(edges):
+        total += (b - a) / min(route.speed_limit_at(0.5 * (a + b)), top_speed_mps)
+    return float(total)
+
+
+def check_reachable(journey: Journey, top_speed_mps: float = np.inf) -> None:
+    """Refuse a timetable no train can keep within the speed limits.
+
+    For every pair of consecutive timing points, the latest time of the second less the
+    earliest time of the first (the longest the timetable allows between them) must be at
+    least :func:`running_time_bound_s`.
+
+    Raises
+    ------
+    SettingsError
+        Naming the two timing points, the time needed and the time allowed.
+    """
+    points = journey.timing_points
+    for i in range(len(points) - 1):
+        a, b = points[i], points[i + 1]
+        if b.position_m == a.position_m or b.latest_s is None:
+            continue
+        earliest = 0.0 if i == 0 else a.earliest_s
+        if earliest is None:
+            continue
+        allowed = b.latest_s - earliest
+        needed = running_time_bound_s(journey.route, a.position_m, b.position_m, top_speed_mps)
+        if needed > allowed:
+            raise SettingsError(
+                f"{journey.name} cannot be kept: from the timing point at {a.position_m:.6g} m "
+                f"(earliest {earliest:g} s) to the one at {b.position_m:.6g} m (latest {b.latest_s:g} s) "
+                f"the timetable allows {allowed:g} s, and {b.position_m - a.position_m:.6g} m take at least "
+                f"{needed:.0f} s at the speed limits"
+            )
