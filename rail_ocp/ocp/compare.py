@@ -54,6 +54,7 @@ def compare(
     ipopt: IpoptSettings | None = None,
     output: IntegratorSettings | None = None,
     transient_s: float = 2.0,
+    p: np.ndarray | None = None,
 ) -> Comparison:
     """Run feedback IS and the exact inverse on one scenario and compare them.
 
@@ -62,11 +63,13 @@ def compare(
     transient_s
         Voltage differences and tracking errors are taken after this time, when the
         start transient of Eq. (18) (time constant 1/sigma) is over.
+    p
+        The model's parameter vector (default ``model.p0``), the same for both runs.
     """
     feedback = feedback or FeedbackSettings()
     output = output or IntegratorSettings()
-    fb = simulate_feedback(model, feedback, settings=output)
-    inv = solve_inverse(model, feedback.reference, collocation, ipopt, output=output)
+    fb = simulate_feedback(model, feedback, p=p, settings=output)
+    inv = solve_inverse(model, feedback.reference, collocation, ipopt, p=p, output=output)
     ex = inv.roundtrip
 
     # Compare at the feedback's output times, within both journeys (the grids may differ).

@@ -4,7 +4,13 @@ A command takes the model (built once per worker and model key, see :func:`model
 the parameter vector with the scenario's changes, and the scenario's settings, and
 returns the run's summary (a JSON-ready dictionary, as ``railocp <command>`` writes it)
 and optionally tables to keep in the run's directory. :data:`COMMANDS` is the registry:
-a new command (``eco``, when it exists) is one :func:`register` call.
+a new command is one :func:`register` call.
+
+The feedback controller's limits (:func:`rail_ocp.simulate.integrate.voltage_limits`: the
+rectifier's lowest voltage, the top voltage of the current and power limits, and the
+brake's traction per volt) are computed from the train file's motor constants, not from
+the parameter vector: :func:`controller_parameters` names the parameters they depend on,
+and the spec refuses to sweep them for a command that runs the controller.
 """
 
 from __future__ import annotations
@@ -27,8 +33,18 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from rail_ocp.model.train_model import TrainModel
+    from rail_ocp.scenario import Train
 
-__all__ = ["COMMANDS", "Command", "execute", "model_for", "parameter_vector", "register"]
+__all__ = [
+    "COMMANDS",
+    "Command",
+    "controller_parameters",
+    "execute",
+    "model_for",
+    "parameter_pattern",
+    "parameter_vector",
+    "register",
+]
 
 log = logging.getLogger(__name__)
 
@@ -54,8 +70,16 @@ class Command:
         Build the model with yaw states: ``None`` where the fidelity is multibody (as the
         command line does), ``False`` for a command that never needs them.
     accepts_parameters
-        Whether the runner applies model-parameter changes (``compare`` cannot: it
-        takes no parameter vector).
+        Whether the runner applies model-parameter changes (``eco`` cannot:
+        :func:`rail_ocp.ocp.eco.solve_eco` takes no parameter vector).
+    controller
+        ``controller(settings)``: whether a scenario runs the feedback controller with its
+        limits (then the parameters of :func:`controller_parameters` cannot be swept).
+    model_defaults
+        The model keys' defaults where they differ from every other command's.
+    one_of
+        Settings of which every scenario gives exactly one (a ``false`` flag counts as
+        not given).
     """
 
     name: str
@@ -64,6 +88,9 @@ class Command:
     figures: tuple[str, ...]
     yaw: bool | None = None
     accepts_parameters: bool = True
+    controller: Callable[[Settings], bool] = lambda s: False
+    model_defaults: tuple[tuple[str, Any], ...] = ()
+    one_of: tuple[str, ...] = ()
 
 
 COMMANDS: dict[str, Command] = {}
@@ -87,12 +114,18 @@ def register(
     figures: tuple[str, ...],
     yaw: bool | None = None,
     accepts_parameters: bool = True,
+    controller: Callable[[Settings], bool] | None = None,
+    model_defaults: dict[str, Any] | None = None,
+    one_of: tuple[str, ...] = (),
 ) -> Callable[[Runner], Runner]:
-    """Add a command to :data:`COMMANDS` (a decorator of its runner)."""
+    """Add a command to :data:`COMMANDS` (a decorator of its runner; the arguments are
+    :class:`Command`'s attributes)."""
 
     def add(func: Runner) -> Runner:
         keys = frozenset(settings) | frozenset(MODEL_KEYS)
-        COMMANDS[name] = Command(name, func, keys, figures, yaw, accepts_parameters)
+        uses = controller or (lambda s: False)
+        defaults = tuple((model_defaults or {}).items())
+        COMMANDS[name] = Command(name, func, keys, figures, yaw, accepts_parameters, uses, defaults, one_of)
         return func
 
     return add
@@ -121,14 +154,55 @@ def _cached_model(key: tuple[Any, ...], yaw: bool) -> TrainModel:
     return TrainModel(consist, load_route(route), ModelOptions(yaw=yaw))
 
 
+def model_key(settings: Settings, command: Command) -> tuple[Any, ...]:
+    """``(route, train, wagons, load, fidelity)`` of a scenario, defaults filled in."""
+    defaults = _MODEL_DEFAULTS | dict(command.model_defaults)
+    return tuple(settings.get(k, d) for k, d in defaults.items())
+
+
 def model_for(settings: Settings, command: Command) -> tuple[TrainModel, bool]:
     """The model of a scenario, from this process's cache (one build per model key), and
     whether it came from the cache."""
-    key = tuple(settings.get(k, d) for k, d in _MODEL_DEFAULTS.items())
+    key = model_key(settings, command)
     yaw = key[-1] == "multibody" if command.yaw is None else command.yaw
     hits = _cached_model.cache_info().hits
     model = _cached_model(key, yaw)
     return model, _cached_model.cache_info().hits > hits
+
+
+def parameter_pattern(name: str) -> re.Pattern[str]:
+    """The parameter names a spec's name stands for (``*`` matches any text)."""
+    return re.compile(re.escape(name).replace(r"\*", ".*"))
+
+
+def controller_parameters(train: Train) -> dict[str, str]:
+    """The model parameters (by name in the parameter vector) that the feedback
+    controller's limits are computed from, with the limit each one sets.
+
+    :func:`rail_ocp.simulate.integrate.voltage_limits` takes the motors' constants from
+    the train (the first motor's, all motors being taken as identical): the back-EMF
+    ``E(v) = Ke G v / r_w`` of a rectifier's lowest voltage, ``R i_max + E(v)`` of the
+    current limit and the root of ``V (V - E) / R = P / n`` of the power limit;
+    :func:`rail_ocp.simulate.integrate.feedback_control` brakes with the steady traction
+    per volt, ``sum 2 n Kt / (r_w R)`` (Eq. 7). A train without these limits (the paper's
+    G-scale train: fixed voltage limits, no brake) depends on none.
+    """
+    emf = ("Ke [V s/rad]", "gear ratio [-]", "wheel diameter [m]")
+    uses: list[tuple[tuple[str, ...], str]] = []
+    if train.rectifier:
+        uses.append((emf, "rectifier's lowest voltage E(v)"))
+    if train.current_max_A is not None:
+        uses.append((("R [ohm]", *emf), "current limit's top voltage R i_max + E(v)"))
+    if train.power_max_W is not None:
+        uses.append((("R [ohm]", *emf), "power limit's top voltage"))
+    if train.brake_max_force_N > 0:
+        uses.append((("R [ohm]", "Kt [N m/A]", "wheel diameter [m]"), "brake's traction per volt"))
+    out: dict[str, str] = {}
+    for suffixes, limit in uses:
+        for motor in train.motors:
+            for suffix in suffixes:
+                out.setdefault(f"{motor.name} {suffix}", limit)
+    return out
 
 
 def parameter_vector(model: TrainModel, changes: dict[str, float]) -> np.ndarray:
@@ -144,7 +218,7 @@ def parameter_vector(model: TrainModel, changes: dict[str, float]) -> np.ndarray
     for name, value in changes.items():
         if not math.isfinite(value):
             raise SettingsError(f"model parameter {name!r} must be finite, got {value}")
-        pattern = re.compile(re.escape(name).replace(r"\*", ".*"))
+        pattern = parameter_pattern(name)
         hits = [i for i, n in enumerate(model.parameter_names) if pattern.fullmatch(n)]
         if not hits:
             some = ", ".join(repr(n) for n in model.parameter_names[:4])
@@ -230,6 +304,7 @@ def _forward(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     "feedback",
     ("gain", "clip", "dt", "compile", *_REFERENCE),
     ("journey_time_s", "energy_J", "max_coupler_force_N", "critical_gain_V_per_mps"),
+    controller=lambda s: bool(s.get("clip", True)),
 )
 def _feedback(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.reports.export import summary
@@ -278,16 +353,88 @@ def _inverse(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     "compare",
     ("gain", "sigma", "v_des", "dt", "compile", *_NLP),
     ("voltage_difference_rms_V", "feedback_energy_J", "inverse_energy_J", "journey_time_difference_s"),
-    accepts_parameters=False,
+    controller=lambda s: True,
 )
 def _compare(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.ocp.compare import compare, compare_frame
 
     col, ipopt = _nlp(s)
     fb = _feedback_settings(s | {"profile": "auto", "tracking": "speed"})
-    cmp = compare(model, fb, col, ipopt, _integrator(s))
+    cmp = compare(model, fb, col, ipopt, _integrator(s), p=p)
     tables = {"compare": compare_frame(cmp)} if s["_save"] == "solution" else {}
     return dict(cmp.summary), tables
+
+
+def starting_check(model: TrainModel) -> None:
+    """Refuse a route whose steepest climb needs more force than the train can start with.
+
+    The starting force is every motor's at standstill, ``2 n Kt / r_w`` per ampere (Eq. 7)
+    times the current limit, or ``V_max / R`` where that is lower (Eq. 6 at rest). The
+    force needed is the whole weight's component on the steepest gradient the reference
+    body meets (which a point-mass model feels; a train of many bodies spreads over
+    gentler ones) plus the Davis constant terms. Where it exceeds the starting force, a
+    train that stops there cannot go on, and the flat-out run, the eco command's first
+    guess, would take an unbounded time.
+
+    Raises
+    ------
+    SettingsError
+        The train cannot climb the route's steepest gradient.
+    """
+    train, route = model.train, model.route
+    force_N = 0.0
+    for m in train.motors:
+        amps = train.voltage_max_V / m.resistance_ohm
+        if train.current_max_A is not None:
+            amps = min(amps, train.current_max_A)
+        force_N += m.count * len(m.wheelsets) * 2.0 * m.torque_Nm_per_A / (0.5 * m.wheel_diameter_m) * amps
+    from rail_ocp.simulate.integrate import finish_point
+
+    start_m = float(model.initial_state()[0])
+    chainage = np.linspace(start_m, finish_point(model)[1], 20001)
+    gradient = np.asarray(model.geometry.gradient_at(chainage), dtype=float)
+    k = int(np.argmax(gradient))
+    steepest = float(gradient[k])
+    need_N = train.mass_kg * train.gravity_mps2 * steepest / math.hypot(1.0, steepest)
+    need_N += sum(v.davis_a_N for v in train.vehicles)
+    if need_N > force_N:
+        raise SettingsError(
+            f"train {train.name!r} ({train.mass_kg / 1e3:.0f} t) cannot climb route {route.name!r}: "
+            f"{need_N / 1e3:.0f} kN needed on its steepest gradient, {1e3 * steepest:.1f} permil at "
+            f"{chainage[k]:.0f} m, against a starting force of {force_N / 1e3:.0f} kN"
+        )
+
+
+@register(
+    "eco",
+    ("trip_time", "time_reserve", "minimum_time", "interval", "dt"),
+    ("energy_kWh", "regenerated_kWh", "trip_time_s", "minimum_time_s"),
+    yaw=False,
+    accepts_parameters=False,
+    model_defaults={
+        "route": "ttobench:00_var_speed_limit_100",
+        "train": "ttobench:NL_Intercity_VIRM6",
+        "fidelity": "point",
+    },
+    one_of=("trip_time", "time_reserve", "minimum_time"),
+)
+def _eco(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``railocp eco``: the energy-optimal run under ``trip_time`` (s) or ``time_reserve``
+    (percent over the minimum running time, as ``--time-reserve``), or with
+    ``minimum_time`` the minimum running time alone; ``interval`` is ``--interval``."""
+    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+
+    starting_check(model)
+    reserve = s.get("time_reserve")
+    result = solve_eco(
+        model,
+        EcoSettings(**({"interval_s": s["interval"]} if "interval" in s else {})),
+        trip_time_s=s.get("trip_time"),
+        time_reserve=None if reserve is None else reserve / 100.0,
+        minimum_time=bool(s.get("minimum_time", False)),
+        output=_integrator(s),
+    )
+    return result.summary, {"eco": result.frame} if s["_save"] == "solution" else {}
 
 
 # The simulated check: the voltage oscillation's RMS over [t0, t0 + w] and [t0 + w, t0 + 2w].
@@ -331,6 +478,7 @@ def _check_model(model: TrainModel, v_ref_mps: float, sigma_per_s: float) -> Tra
     ("gain", "section", "check", "dt", *_REFERENCE),
     ("critical_gain_V_per_mps", "gain_margin"),
     yaw=False,
+    controller=lambda s: bool(s.get("check", False)),  # the check simulates the loop
 )
 def _stability(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     """The critical gain of the linearised loop (:func:`critical_gain`) on a section, with

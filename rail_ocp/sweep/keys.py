@@ -29,6 +29,7 @@ SETTING_TYPES: dict[str, type] = {
     "max_iter": int,
     "trip_time": float,
     "time_reserve": float,
+    "minimum_time": bool,
     "section": str,
     "check": bool,
 }

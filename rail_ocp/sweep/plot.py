@@ -4,6 +4,10 @@ One axis: the figure against it (a line). Two axes: a heat map where both are nu
 else one line per value of the other axis. The grid's axes are plotted where the spec has
 a grid (the cases' extra axes are left out, random samples averaged per grid point);
 otherwise every axis that varies.
+
+With ``[sweep.plot] x``, each figure is drawn against that column (an axis or another
+summary figure: energy against the trip time each run achieved), a line per value of
+``lines`` and a panel per value of ``panels``.
 """
 
 from __future__ import annotations
@@ -53,8 +57,10 @@ def plot_results(frame: pd.DataFrame, spec: SweepSpec, out: Path) -> list[Path]:
     from rail_ocp.reports.plots import save_figure
 
     ok = frame[frame["status"] == "ok"]
-    rows, axes = _plot_axes(ok, spec)
     figures = spec.plot.figures or list(COMMANDS[spec.command].figures)
+    if spec.plot.x is not None:
+        return _against(ok, spec, figures, out)
+    rows, axes = _plot_axes(ok, spec)
     paths = []
     if not 1 <= len(axes) <= 2 or rows.empty:
         log.warning("no plot: %d swept axes with results (plots take one or two)", len(axes))
@@ -122,3 +128,42 @@ def _lines(ax: object, rows: pd.DataFrame, axes: list[str], name: str, levels: l
     ax.grid(alpha=0.3)
     if groups or levels:
         ax.legend(fontsize=8)
+
+
+def _against(rows: pd.DataFrame, spec: SweepSpec, figures: list[str], out: Path) -> list[Path]:
+    """Each figure against the column ``x``: a panel per value of ``panels``, in each a
+    line per value of ``lines`` through the points sorted by ``x``."""
+    import matplotlib.pyplot as plt
+
+    from rail_ocp.reports.plots import save_figure
+
+    x, lines, panels = spec.plot.x, spec.plot.lines, spec.plot.panels
+    paths: list[Path] = []
+    if rows.empty or x not in rows or not _numeric(rows[x]):
+        log.warning("no plot: no numeric column %r in the results that succeeded", x)
+        return paths
+    keys = list(dict.fromkeys(rows[panels])) if panels else [None]
+    for fig_name in figures:
+        if fig_name not in rows or not _numeric(rows[fig_name]) or rows[fig_name].isna().all():
+            log.info("no plot of %s: not a number in these results", fig_name)
+            continue
+        cols = min(len(keys), 3)
+        n_rows = -(-len(keys) // cols)
+        fig, axs = plt.subplots(n_rows, cols, figsize=(4.8 * cols, 3.8 * n_rows), squeeze=False)
+        for ax, key in zip(axs.flat, keys, strict=False):
+            part = rows if key is None else rows[rows[panels] == key]
+            groups = part.groupby(lines, sort=True) if lines else [(None, part)]
+            for value, line in groups:
+                line = line.sort_values(x)
+                label = None if value is None else f"{lines} = {value}"
+                ax.plot(line[x], line[fig_name], "o-", label=label)
+            ax.set(xlabel=x, ylabel=fig_name, title=None if key is None else str(key))
+            ax.title.set_fontsize(9)
+            ax.grid(alpha=0.3)
+            if lines:
+                ax.legend(fontsize=7)
+        for ax in list(axs.flat)[len(keys) :]:
+            ax.set_visible(False)
+        fig.suptitle(f"{spec.name}: {fig_name} against {x}", fontsize=10)
+        paths.append(save_figure(fig, out / f"{fig_name.replace('/', '_')}.png"))
+    return paths

@@ -42,7 +42,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from rail_ocp.errors import RailOcpError
-from rail_ocp.sweep.commands import COMMANDS
+from rail_ocp.sweep.commands import COMMANDS, controller_parameters, model_key, parameter_pattern
 from rail_ocp.sweep.keys import SETTING_TYPES, is_parameter
 
 __all__ = ["Scenario", "SpecError", "SweepSpec", "load_spec", "parse_spec"]
@@ -63,11 +63,20 @@ class SpecError(RailOcpError, ValueError):
 
 
 class PlotSpec(BaseModel):
-    """``[sweep.plot]``: which summary figures ``--plot`` draws, and levels to mark."""
+    """``[sweep.plot]``: which summary figures ``--plot`` draws, and levels to mark.
+
+    ``x`` draws each figure against another column of the results (an axis or a summary
+    figure, such as ``trip_time_s``) instead of against the swept axes, with a line per
+    value of the axis ``lines`` and a panel per value of the axis ``panels`` (both
+    optional).
+    """
 
     model_config = ConfigDict(extra="forbid")
     figures: list[str] | None = None
     contours: dict[str, list[float]] = Field(default_factory=dict)
+    x: str | None = None
+    lines: str | None = None
+    panels: str | None = None
 
 
 class Uniform(BaseModel):
@@ -279,6 +288,14 @@ def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec
         loc = err["loc"]
         section = {"defaults": "sweep", "plot": "sweep.plot"}.get(str(loc[0]), str(loc[0]))
         raise SpecError(source, _field(loc[1:], section), err["msg"]) from None
+    for role in ("lines", "panels"):
+        axis = getattr(spec.plot, role)
+        if axis is not None and axis not in spec.axes:
+            raise SpecError(
+                source, f"sweep.plot.{role}", f"{axis!r} is none of the spec's axes ({', '.join(spec.axes)})"
+            )
+    if (spec.plot.lines or spec.plot.panels) and spec.plot.x is None:
+        raise SpecError(source, "sweep.plot.x", "lines and panels need the column to plot against")
     accepted = COMMANDS[command].settings
     where: list[tuple[str, str, Any]] = [(f"sweep.{k}", k, v) for k, v in spec.defaults.items()]
     where += [(f"grid.{k}[{i}]", k, v) for k, vs in spec.grid.items() for i, v in enumerate(vs)]
@@ -299,7 +316,75 @@ def parse_spec(data: dict[str, Any], source: str | Path = "<spec>") -> SweepSpec
                 "and model parameters by name ('loco.carbody mass [kg]')",
             )
         _check_value(source, field_name, key, value)
+    _check_scenarios(spec)
     return spec
+
+
+def _location(spec: SweepSpec, key: str) -> str:
+    """The field a scenario's setting comes from: an axis, or else the default."""
+    if key in spec.grid:
+        return f"grid.{key}"
+    if spec.random and key in spec.random.axes:
+        return f"random.{key}"
+    case = next((i for i, c in enumerate(spec.cases) if key in c), None)
+    return f"sweep.{key}" if case is None else f"cases[{case}].{key}"
+
+
+def _controller_parameters(key: tuple[Any, ...]) -> tuple[str, dict[str, str]] | None:
+    """The train's name and :func:`controller_parameters`; ``None`` if the train does not
+    load (its scenarios fail with the loader's message)."""
+    from rail_ocp.scenario.consist import load_consist
+
+    _, train, wagons, load, fidelity = key
+    try:
+        consist = load_consist(train, wagons=wagons, load=load, fidelity=fidelity)
+    except (RailOcpError, OSError, ValueError):
+        return None
+    return consist.name, controller_parameters(consist)
+
+
+def _check_scenarios(spec: SweepSpec) -> None:
+    """What a scenario's settings must satisfy together: the command's ``one_of``, no
+    model parameters for a command that takes none, and none that the feedback
+    controller's limits are computed from (see :func:`controller_parameters`)."""
+    cmd = COMMANDS[spec.command]
+    trains: dict[tuple[Any, ...], tuple[str, dict[str, str]] | None] = {}
+    for scenario in spec.scenarios():
+        s = scenario.settings
+        names = [k for k in s if is_parameter(k)]
+        if names and not cmd.accepts_parameters:
+            raise SpecError(
+                spec.source,
+                _location(spec, names[0]),
+                f"the {spec.command} command takes no model parameters",
+            )
+        given = [k for k in cmd.one_of if s.get(k) not in (None, False)]
+        if cmd.one_of and len(given) != 1:
+            raise SpecError(
+                spec.source,
+                _location(spec, given[-1] if given else cmd.one_of[0]),
+                f"each {spec.command} scenario takes exactly one of {', '.join(cmd.one_of)}; "
+                f"the scenario {s} gives {' and '.join(given) or 'none'}",
+            )
+        if not names or not cmd.controller(s):
+            continue
+        key = model_key(s, cmd)
+        if key not in trains:
+            trains[key] = _controller_parameters(key)
+        if trains[key] is None:
+            continue
+        train, uses = trains[key]
+        for name in names:
+            pattern = parameter_pattern(name)
+            hit = next((p for p in uses if pattern.fullmatch(p)), None)
+            if hit is not None:
+                raise SpecError(
+                    spec.source,
+                    _location(spec, name),
+                    f"the {spec.command} command's controller takes the {uses[hit]} of train {train!r} "
+                    f"from the train file, not from the parameter vector, so it would not follow "
+                    f"{name!r} ({hit!r}); sweep it with forward or inverse, or not at all",
+                )
 
 
 def load_spec(path: str | Path) -> SweepSpec:
