@@ -6,6 +6,7 @@ so that the module takes some tens of seconds with the cluster's start."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -297,3 +298,302 @@ def test_plot_lines_for_one_axis_and_a_heat_map_for_two(tmp_path):
     assert [p.name for p in lines] == ["critical_gain_V_per_mps.png"]
     # gain_margin is none of these results' columns: no figure of it
     assert not (tmp_path / "two" / "gain_margin.png").exists()
+
+
+# --------------------------------------------------------------------------- eco
+
+SHORT_LINE = """
+[route]
+name = "short"
+
+[[sections]]
+name = "level"
+length_m = 1500.0
+
+[[speed_limits]]
+position_m = 0.0
+speed_mps = 20.0
+
+[finish]
+body = "front"
+"""
+
+ECO_TRAIN = "ttobench:NL_Intercity_VIRM6"
+ECO_INTERVAL_S = 2.0  # coarse: the plumbing, not the optimum's accuracy
+ECO_TRIP_TIMES_S = (150.0, 40.0, 200.0)  # 40 s is below the minimum running time (about 112 s)
+# Figures that do not depend on the machine's speed (the timings do).
+ECO_FIGURES = (
+    "energy_kWh",
+    "trip_time_s",
+    "regenerated_kWh",
+    "ipopt_status",
+    "ipopt_iterations",
+    "flat_out_time_s",
+    "trip_time_limit_s",
+    "nlp_intervals",
+    "energy_balance_kWh",
+    "roundtrip",
+)
+
+
+@pytest.fixture(scope="module")
+def short_line(tmp_path_factory):
+    path = tmp_path_factory.mktemp("route") / "short.toml"
+    path.write_text(SHORT_LINE)
+    return path
+
+
+@pytest.fixture(scope="module")
+def eco_swept(client, short_line, tmp_path_factory):
+    out = tmp_path_factory.mktemp("eco")
+    spec = parse_spec(
+        {
+            "sweep": {
+                "command": "eco",
+                "route": str(short_line),
+                "train": ECO_TRAIN,
+                "fidelity": "point",
+                "interval": ECO_INTERVAL_S,
+            },
+            "grid": {"trip_time": list(ECO_TRIP_TIMES_S)},
+        }
+    )
+    return out, run(spec, client=client, out=out)
+
+
+def test_eco_sweep_equals_serial_solve_eco_runs(eco_swept, short_line, client):
+    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+    from rail_ocp.sweep.run import flatten_summary
+
+    out, frame = eco_swept
+    assert list(frame["trip_time"]) == list(ECO_TRIP_TIMES_S)
+    ok = frame[frame["status"] == "ok"]
+    assert list(ok["trip_time"]) == [150.0, 200.0]
+    model = TrainModel(
+        load_consist(ECO_TRAIN, fidelity="point"), load_route(short_line), ModelOptions(yaw=False)
+    )
+    for _, row in ok.iterrows():
+        ref = solve_eco(model, EcoSettings(interval_s=ECO_INTERVAL_S), trip_time_s=row["trip_time"])
+        flat = flatten_summary({k: ref.summary[k] for k in ECO_FIGURES})
+        assert flat  # the figures compared are the summary's, flattened as the row's
+        for key, value in flat.items():
+            assert row[key] == value, key
+        assert row["trip_time_s"] <= row["trip_time"] * (1 + 1e-8)
+        saved = pd.read_json(out / "runs" / row["id"] / "summary.json", typ="series")
+        assert saved["summary"]["energy_kWh"] == ref.summary["energy_kWh"]
+    # more time, less energy: the longer trip coasts more
+    e = ok.set_index("trip_time")["energy_kWh"]
+    assert e[200.0] < e[150.0]
+    assert set(frame["worker"]) <= set(client.scheduler_info()["workers"])
+
+
+def test_failing_eco_scenario_recorded_while_the_others_finish(eco_swept):
+    out, frame = eco_swept
+    failed = frame[frame["status"] == "failed"]
+    assert list(failed["trip_time"]) == [40.0]
+    (error,) = failed["error"]
+    assert error.startswith("InverseError: Ipopt did not converge: status Infeasible_Problem_Detected")
+    assert "\n" not in error
+    assert "trip time 40.0 s is below the flat-out run's" in failed["warnings"].iloc[0]
+    assert (frame.loc[frame["status"] == "ok", "ipopt_status"] == "Solve_Succeeded").all()
+    assert (out / "runs" / failed["id"].iloc[0] / "error.json").exists()
+
+
+def test_compare_with_a_parameter_axis_moves_the_result(client):
+    from rail_ocp.ocp.compare import compare
+
+    spec = parse_spec(
+        {
+            "sweep": {"command": "compare", "route": "test", "fidelity": "point"},
+            "grid": {"train mass [kg]": [9.0, 12.0]},
+        }
+    )
+    frame = run(spec, client=client)
+    assert (frame["status"] == "ok").all(), frame["error"].tolist()
+    model = TrainModel(
+        load_consist("br232_gondola", fidelity="point"), load_route("test"), ModelOptions(yaw=False)
+    )
+    for _, row in frame.iterrows():
+        ref = compare(model, p=model.parameter_vector(**{"train mass [kg]": row["train mass [kg]"]})).summary
+        for key in (
+            "feedback_energy_J",
+            "inverse_energy_J",
+            "voltage_difference_rms_V",
+            "journey_time_difference_s",
+        ):
+            assert row[key] == ref[key], key
+    light, heavy = frame.set_index("train mass [kg]").loc[[9.0, 12.0]].to_dict("records")
+    # the mass reached both runs: lifting and accelerating more mass takes more energy
+    assert heavy["feedback_energy_J"] > light["feedback_energy_J"]
+    assert heavy["inverse_energy_J"] > light["inverse_energy_J"]
+
+
+# --------------------------------------------------------------------------- controller limits
+
+
+@pytest.mark.parametrize(
+    ("command", "train", "axis", "limit"),
+    [
+        ("feedback", "ttobench:NL_Intercity_VIRM6", "motor R [ohm]", "current limit's top voltage"),
+        ("feedback", "ttobench:NL_Intercity_VIRM6", "motor Kt [N m/A]", "brake's traction per volt"),
+        ("compare", "class232_freight", "loco.motor* Ke [V s/rad]", "rectifier's lowest voltage"),
+        ("compare", "class232_freight", "loco.motor3 wheel diameter [m]", "rectifier's lowest voltage"),
+    ],
+)
+def test_sweeping_a_parameter_the_controller_limits_use_is_refused(command, train, axis, limit, tmp_path):
+    data = {"sweep": {"command": command, "train": train, "fidelity": "point"}, "grid": {axis: [1.0]}}
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, tmp_path / "s.toml")
+    msg = str(err.value)
+    assert msg.startswith(f"{tmp_path / 's.toml'}: field 'grid.{axis}': ") and "\n" not in msg
+    assert limit in msg
+    # as a default or a case, the field named is where it is set
+    data = {"sweep": {"command": command, "train": train, "fidelity": "point", axis: 1.0}}
+    with pytest.raises(SpecError, match=f"field 'sweep.{re.escape(axis)}'"):
+        parse_spec(data)
+
+
+def test_parameters_the_controller_limits_do_not_use_are_swept():
+    # the motor's inductance sets no limit; the mass none of the motors' limits
+    parse_spec(
+        {
+            "sweep": {"command": "feedback", "train": "ttobench:NL_Intercity_VIRM6", "fidelity": "point"},
+            "grid": {"motor L [H]": [0.1, 1.0], "train mass [kg]": [3e5]},
+        }
+    )
+    # the paper's train has fixed voltage limits and no brake: its motor constants are free
+    parse_spec(
+        {"sweep": {"command": "feedback", "fidelity": "point"}, "grid": {"loco.motor* R [ohm]": [1.0]}}
+    )
+    # without the limits (clip off) or without the controller (forward), nothing is refused
+    for head in ({"command": "feedback", "clip": False}, {"command": "forward"}):
+        parse_spec(
+            {
+                "sweep": head | {"train": "ttobench:NL_Intercity_VIRM6", "fidelity": "point"},
+                "grid": {"motor R [ohm]": [1.0]},
+            }
+        )
+
+
+def test_the_controller_parameters_are_the_model_parameters_voltage_limits_read():
+    """Every name :func:`controller_parameters` gives is in the parameter vector, and the
+    limits of :func:`voltage_limits` move when the train's own constant changes but not
+    when the parameter vector does (what the refusal guards against)."""
+    from dataclasses import replace
+
+    import casadi as ca
+
+    from rail_ocp.simulate.integrate import voltage_limits
+    from rail_ocp.sweep.commands import controller_parameters
+
+    train = load_consist("ttobench:NL_Intercity_VIRM6", fidelity="point")
+    model = TrainModel(train, load_route("test"), ModelOptions(yaw=False))
+    names = controller_parameters(train)
+    assert set(names) == {
+        f"motor {k}"
+        for k in ("R [ohm]", "Ke [V s/rad]", "Kt [N m/A]", "gear ratio [-]", "wheel diameter [m]")
+    }
+    assert set(names) <= set(model.parameter_names)
+    v = ca.SX.sym("v")
+    assert not ca.depends_on(ca.vertcat(*voltage_limits(model, v)), model.p)
+
+    def top_V(tr, speed_mps: float) -> float:
+        hi = voltage_limits(TrainModel(tr, model.route, model.options), v)[1]
+        return float(ca.Function("top", [v], [hi])(speed_mps))
+
+    motor = train.motors[0]
+    current_only = replace(train, power_max_W=None)
+    doubled = replace(current_only, motors=(replace(motor, resistance_ohm=2 * motor.resistance_ohm),))
+    speed = 10.0
+    emf = motor.back_emf_V_per_rad_per_s * motor.gear_ratio * speed / (0.5 * motor.wheel_diameter_m)
+    for tr, ohm in ((current_only, motor.resistance_ohm), (doubled, 2 * motor.resistance_ohm)):
+        expected = min(train.voltage_max_V, ohm * train.current_max_A + emf)
+        assert top_V(tr, speed) == pytest.approx(expected, rel=1e-12)
+    assert top_V(doubled, speed) > top_V(current_only, speed)
+
+
+@pytest.mark.parametrize(("permil", "runs"), [(7.0, True), (10.0, False)])
+def test_starting_check_against_the_starting_force(permil, runs):
+    """The class 232 with 40 loaded wagons (3720 t) starts with 340 kN (the train file's
+    starting tractive effort): it climbs 7 permil (255 kN + Davis), not 10 (365 kN)."""
+    from rail_ocp.errors import SettingsError
+    from rail_ocp.scenario.loader import parse_route
+    from rail_ocp.sweep.commands import starting_check
+
+    route = parse_route(
+        {
+            "route": {"name": "bank"},
+            "sections": [
+                {"length_m": 2000.0},
+                {"length_m": 2000.0, "gradient": permil / 1000},
+                {"length_m": 2000.0},
+            ],
+            "speed_limits": [{"position_m": 0.0, "speed_mps": 20.0}],
+        }
+    )
+    train = load_consist("class232_freight", wagons=40, load="loaded", fidelity="point")
+    assert train.mass_kg == pytest.approx(3.72e6)
+    model = TrainModel(train, route, ModelOptions(yaw=False))
+    if runs:
+        starting_check(model)
+        return
+    with pytest.raises(SettingsError) as err:
+        starting_check(model)
+    assert f"{permil:.1f} permil" in str(err.value) and "starting force of 340 kN" in str(err.value)
+    weight_N = 3.72e6 * 9.81 * (permil / 1000) / (1 + (permil / 1000) ** 2) ** 0.5
+    davis_N = sum(v.davis_a_N for v in train.vehicles)
+    assert f"{(weight_N + davis_N) / 1e3:.0f} kN needed" in str(err.value)
+
+
+def test_eco_scenarios_give_exactly_one_timetable_and_no_parameters(tmp_path):
+    cases = [
+        ({"sweep": {"command": "eco"}}, "sweep.trip_time", "gives none"),
+        (
+            {"sweep": {"command": "eco", "trip_time": 100.0}, "grid": {"time_reserve": [5.0]}},
+            "grid.time_reserve",
+            "gives trip_time and time_reserve",
+        ),
+        (
+            {"sweep": {"command": "eco", "minimum_time": True}, "grid": {"train mass [kg]": [1.0]}},
+            "grid.train mass [kg]",
+            "takes no model parameters",
+        ),
+    ]
+    for data, field, text in cases:
+        with pytest.raises(SpecError) as err:
+            parse_spec(data, tmp_path / "e.toml")
+        assert str(err.value).startswith(f"{tmp_path / 'e.toml'}: field '{field}': ") and text in str(
+            err.value
+        )
+    spec = parse_spec(
+        {"sweep": {"command": "eco", "minimum_time": False}, "grid": {"time_reserve": [5.0, 10.0]}}
+    )
+    assert len(spec.scenarios()) == 2
+
+
+def test_shipped_energy_trip_time_study_and_its_plot(tmp_path):
+    from rail_ocp.sweep.plot import plot_results
+
+    spec = load_spec("scenarios/sweeps/energy_trip_time.toml")
+    scenarios = spec.scenarios()
+    assert len(scenarios) == 5 * 4 * 4 and spec.command == "eco"
+    assert {s.settings["wagons"] for s in scenarios} == {1, 10, 20, 40}
+    assert all(
+        s.settings["train"] == "class232_freight" and s.settings["load"] == "loaded" for s in scenarios
+    )
+    # a synthetic result table: energy falls as the trip time grows, one line per wagon count
+    rows = []
+    for s in scenarios:
+        st = s.settings
+        trip = 1000.0 * (1 + st["time_reserve"] / 100)
+        ok = st["wagons"] < 40
+        rows.append({**{a: st[a] for a in spec.axes}, "status": "ok" if ok else "failed",
+                     "trip_time_s": trip if ok else None, "energy_kWh": st["wagons"] * 1e5 / trip if ok else None,
+                     "regenerated_kWh": 1.0 if ok else None})  # fmt: skip
+    paths = plot_results(pd.DataFrame(rows), spec, tmp_path)
+    assert [p.name for p in paths] == ["energy_kWh.png", "regenerated_kWh.png"]
+    assert all(p.stat().st_size > 0 for p in paths)
+    with pytest.raises(SpecError, match=re.escape("field 'sweep.plot.lines'")):
+        parse_spec(
+            {"sweep": {"command": "eco", "minimum_time": True, "plot": {"x": "trip_time_s", "lines": "gain"}}}
+        )

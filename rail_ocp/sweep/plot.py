@@ -149,7 +149,9 @@ def _against(rows: pd.DataFrame, spec: SweepSpec, figures: list[str], out: Path)
             continue
         cols = min(len(keys), 3)
         n_rows = -(-len(keys) // cols)
-        fig, axs = plt.subplots(n_rows, cols, figsize=(4.8 * cols, 3.8 * n_rows), squeeze=False)
+        fig, axs = plt.subplots(
+            n_rows, cols, figsize=(4.8 * cols, 3.8 * n_rows), squeeze=False, layout="constrained"
+        )
         for ax, key in zip(axs.flat, keys, strict=False):
             part = rows if key is None else rows[rows[panels] == key]
             groups = part.groupby(lines, sort=True) if lines else [(None, part)]
