@@ -438,6 +438,8 @@ def test_compare_with_a_parameter_axis_moves_the_result(client):
         ("feedback", "ttobench:NL_Intercity_VIRM6", "motor Kt [N m/A]", "brake's traction per volt"),
         ("compare", "class232_freight", "loco.motor* Ke [V s/rad]", "rectifier's lowest voltage"),
         ("compare", "class232_freight", "loco.motor3 wheel diameter [m]", "rectifier's lowest voltage"),
+        ("feedback", "ttobench:NL_Intercity_VIRM6", "train mass [kg]", "reference's braking deceleration"),
+        ("inverse", "class232_freight", "train mass [kg]", "reference's braking deceleration"),
     ],
 )
 def test_sweeping_a_parameter_the_controller_limits_use_is_refused(command, train, axis, limit, tmp_path):
@@ -454,23 +456,33 @@ def test_sweeping_a_parameter_the_controller_limits_use_is_refused(command, trai
 
 
 def test_parameters_the_controller_limits_do_not_use_are_swept():
-    # the motor's inductance sets no limit; the mass none of the motors' limits
+    # the motor's inductance and the Davis terms set no limit
     parse_spec(
         {
             "sweep": {"command": "feedback", "train": "ttobench:NL_Intercity_VIRM6", "fidelity": "point"},
-            "grid": {"motor L [H]": [0.1, 1.0], "train mass [kg]": [3e5]},
+            "grid": {"motor L [H]": [0.1, 1.0], "train Davis a [N]": [3e3]},
         }
     )
-    # the paper's train has fixed voltage limits and no brake: its motor constants are free
+    # the paper's train has fixed voltage limits and no brake: its motor constants and
+    # masses are free
     parse_spec(
-        {"sweep": {"command": "feedback", "fidelity": "point"}, "grid": {"loco.motor* R [ohm]": [1.0]}}
+        {
+            "sweep": {"command": "feedback"},
+            "grid": {"loco.motor* R [ohm]": [1.0], "loco.carbody mass [kg]": [3.0]},
+        }
     )
-    # without the limits (clip off) or without the controller (forward), nothing is refused
-    for head in ({"command": "feedback", "clip": False}, {"command": "forward"}):
+    # without the limits (clip off) the motor constants are free, and a forward run at a
+    # fixed voltage has neither limits nor reference
+    for head, axis in (
+        ({"command": "feedback", "clip": False}, "motor R [ohm]"),
+        ({"command": "inverse"}, "motor R [ohm]"),
+        ({"command": "forward"}, "motor R [ohm]"),
+        ({"command": "forward"}, "train mass [kg]"),
+    ):
         parse_spec(
             {
                 "sweep": head | {"train": "ttobench:NL_Intercity_VIRM6", "fidelity": "point"},
-                "grid": {"motor R [ohm]": [1.0]},
+                "grid": {axis: [1.0]},
             }
         )
 
@@ -489,7 +501,7 @@ def test_the_controller_parameters_are_the_model_parameters_voltage_limits_read(
     train = load_consist("ttobench:NL_Intercity_VIRM6", fidelity="point")
     model = TrainModel(train, load_route("test"), ModelOptions(yaw=False))
     names = controller_parameters(train)
-    assert set(names) == {
+    assert set(names) == {"train mass [kg]"} | {
         f"motor {k}"
         for k in ("R [ohm]", "Ke [V s/rad]", "Kt [N m/A]", "gear ratio [-]", "wheel diameter [m]")
     }

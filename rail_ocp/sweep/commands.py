@@ -8,9 +8,10 @@ a new command is one :func:`register` call.
 
 The feedback controller's limits (:func:`rail_ocp.simulate.integrate.voltage_limits`: the
 rectifier's lowest voltage, the top voltage of the current and power limits, and the
-brake's traction per volt) are computed from the train file's motor constants, not from
-the parameter vector: :func:`controller_parameters` names the parameters they depend on,
-and the spec refuses to sweep them for a command that runs the controller.
+brake's traction per volt) are computed from the train file's motor constants, and the
+reference's braking curves from its brake force over its mass, not from the parameter
+vector: :func:`controller_parameters` names the parameters they depend on, and the spec
+refuses to sweep them for a command that uses them.
 """
 
 from __future__ import annotations
@@ -52,6 +53,10 @@ Settings = dict[str, Any]
 Runner = Callable[["TrainModel", np.ndarray, Settings], tuple[dict[str, Any], dict[str, "pd.DataFrame"]]]
 
 
+def _uses_nothing(settings: Settings) -> frozenset[str]:
+    return frozenset()
+
+
 @dataclass(frozen=True)
 class Command:
     """A registered sweep command.
@@ -72,9 +77,10 @@ class Command:
     accepts_parameters
         Whether the runner applies model-parameter changes (``eco`` cannot:
         :func:`rail_ocp.ocp.eco.solve_eco` takes no parameter vector).
-    controller
-        ``controller(settings)``: whether a scenario runs the feedback controller with its
-        limits (then the parameters of :func:`controller_parameters` cannot be swept).
+    uses
+        ``uses(settings)``: what of :func:`controller_parameters` a scenario uses,
+        ``"limits"`` (the feedback controller's) and ``"braking"`` (the reference's
+        braking curves); their parameters cannot be swept.
     model_defaults
         The model keys' defaults where they differ from every other command's.
     one_of
@@ -88,7 +94,7 @@ class Command:
     figures: tuple[str, ...]
     yaw: bool | None = None
     accepts_parameters: bool = True
-    controller: Callable[[Settings], bool] = lambda s: False
+    uses: Callable[[Settings], frozenset[str]] = _uses_nothing
     model_defaults: tuple[tuple[str, Any], ...] = ()
     one_of: tuple[str, ...] = ()
 
@@ -96,6 +102,8 @@ class Command:
 COMMANDS: dict[str, Command] = {}
 
 _REFERENCE = ("sigma", "v_des", "profile", "tracking")
+_BRAKING = frozenset({"braking"})
+_BOTH = frozenset({"limits", "braking"})
 _NLP = (
     "interval",
     "window",
@@ -114,7 +122,7 @@ def register(
     figures: tuple[str, ...],
     yaw: bool | None = None,
     accepts_parameters: bool = True,
-    controller: Callable[[Settings], bool] | None = None,
+    uses: Callable[[Settings], frozenset[str]] | None = None,
     model_defaults: dict[str, Any] | None = None,
     one_of: tuple[str, ...] = (),
 ) -> Callable[[Runner], Runner]:
@@ -123,9 +131,10 @@ def register(
 
     def add(func: Runner) -> Runner:
         keys = frozenset(settings) | frozenset(MODEL_KEYS)
-        uses = controller or (lambda s: False)
         defaults = tuple((model_defaults or {}).items())
-        COMMANDS[name] = Command(name, func, keys, figures, yaw, accepts_parameters, uses, defaults, one_of)
+        COMMANDS[name] = Command(
+            name, func, keys, figures, yaw, accepts_parameters, uses or _uses_nothing, defaults, one_of
+        )
         return func
 
     return add
@@ -175,17 +184,21 @@ def parameter_pattern(name: str) -> re.Pattern[str]:
     return re.compile(re.escape(name).replace(r"\*", ".*"))
 
 
-def controller_parameters(train: Train) -> dict[str, str]:
+def controller_parameters(train: Train) -> dict[str, tuple[str, str]]:
     """The model parameters (by name in the parameter vector) that the feedback
-    controller's limits are computed from, with the limit each one sets.
+    controller's limits and the reference's braking curves are computed from, with what
+    each one sets: ``(use, what)``, ``use`` ``"limits"`` or ``"braking"``.
 
     :func:`rail_ocp.simulate.integrate.voltage_limits` takes the motors' constants from
     the train (the first motor's, all motors being taken as identical): the back-EMF
     ``E(v) = Ke G v / r_w`` of a rectifier's lowest voltage, ``R i_max + E(v)`` of the
     current limit and the root of ``V (V - E) / R = P / n`` of the power limit;
     :func:`rail_ocp.simulate.integrate.feedback_control` brakes with the steady traction
-    per volt, ``sum 2 n Kt / (r_w R)`` (Eq. 7). A train without these limits (the paper's
-    G-scale train: fixed voltage limits, no brake) depends on none.
+    per volt, ``sum 2 n Kt / (r_w R)`` (Eq. 7). The reference's braking curves
+    (:class:`rail_ocp.reference.speed_limits.SpeedLimitSettings`) decelerate at the brake
+    force over the train file's mass (:attr:`rail_ocp.scenario.Train.brake_deceleration_mps2`),
+    so a swept body mass does not move them. A train without these limits and brakes (the
+    paper's G-scale train: fixed voltage limits) depends on none.
     """
     emf = ("Ke [V s/rad]", "gear ratio [-]", "wheel diameter [m]")
     uses: list[tuple[tuple[str, ...], str]] = []
@@ -197,11 +210,17 @@ def controller_parameters(train: Train) -> dict[str, str]:
         uses.append((("R [ohm]", *emf), "power limit's top voltage"))
     if train.brake_max_force_N > 0:
         uses.append((("R [ohm]", "Kt [N m/A]", "wheel diameter [m]"), "brake's traction per volt"))
-    out: dict[str, str] = {}
+    out: dict[str, tuple[str, str]] = {}
     for suffixes, limit in uses:
         for motor in train.motors:
             for suffix in suffixes:
-                out.setdefault(f"{motor.name} {suffix}", limit)
+                out.setdefault(f"{motor.name} {suffix}", ("limits", f"controller's {limit}"))
+    if train.brake_max_force_N > 0:
+        for body in train.bodies:
+            out[f"{body.name} mass [kg]"] = (
+                "braking",
+                "reference's braking deceleration, brake force / mass",
+            )
     return out
 
 
@@ -304,7 +323,7 @@ def _forward(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     "feedback",
     ("gain", "clip", "dt", "compile", *_REFERENCE),
     ("journey_time_s", "energy_J", "max_coupler_force_N", "critical_gain_V_per_mps"),
-    controller=lambda s: bool(s.get("clip", True)),
+    uses=lambda s: _BOTH if s.get("clip", True) else _BRAKING,
 )
 def _feedback(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.reports.export import summary
@@ -338,6 +357,7 @@ def _feedback(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, 
     "inverse",
     ("dt", "compile", *_REFERENCE, *_NLP),
     ("journey_time_s", "energy_J", "solve_time_s", "ipopt_iterations"),
+    uses=lambda s: _BRAKING,
 )
 def _inverse(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.ocp.inverse import solve_inverse
@@ -353,7 +373,7 @@ def _inverse(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     "compare",
     ("gain", "sigma", "v_des", "dt", "compile", *_NLP),
     ("voltage_difference_rms_V", "feedback_energy_J", "inverse_energy_J", "journey_time_difference_s"),
-    controller=lambda s: True,
+    uses=lambda s: _BOTH,
 )
 def _compare(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.ocp.compare import compare, compare_frame
@@ -478,7 +498,7 @@ def _check_model(model: TrainModel, v_ref_mps: float, sigma_per_s: float) -> Tra
     ("gain", "section", "check", "dt", *_REFERENCE),
     ("critical_gain_V_per_mps", "gain_margin"),
     yaw=False,
-    controller=lambda s: bool(s.get("check", False)),  # the check simulates the loop
+    uses=lambda s: _BOTH if s.get("check", False) else frozenset(),  # the check simulates the loop
 )
 def _stability(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     """The critical gain of the linearised loop (:func:`critical_gain`) on a section, with

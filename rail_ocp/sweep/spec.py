@@ -330,7 +330,7 @@ def _location(spec: SweepSpec, key: str) -> str:
     return f"sweep.{key}" if case is None else f"cases[{case}].{key}"
 
 
-def _controller_parameters(key: tuple[Any, ...]) -> tuple[str, dict[str, str]] | None:
+def _controller_parameters(key: tuple[Any, ...]) -> tuple[str, dict[str, tuple[str, str]]] | None:
     """The train's name and :func:`controller_parameters`; ``None`` if the train does not
     load (its scenarios fail with the loader's message)."""
     from rail_ocp.scenario.consist import load_consist
@@ -348,7 +348,7 @@ def _check_scenarios(spec: SweepSpec) -> None:
     model parameters for a command that takes none, and none that the feedback
     controller's limits are computed from (see :func:`controller_parameters`)."""
     cmd = COMMANDS[spec.command]
-    trains: dict[tuple[Any, ...], tuple[str, dict[str, str]] | None] = {}
+    trains: dict[tuple[Any, ...], tuple[str, dict[str, tuple[str, str]]] | None] = {}
     for scenario in spec.scenarios():
         s = scenario.settings
         names = [k for k in s if is_parameter(k)]
@@ -366,7 +366,8 @@ def _check_scenarios(spec: SweepSpec) -> None:
                 f"each {spec.command} scenario takes exactly one of {', '.join(cmd.one_of)}; "
                 f"the scenario {s} gives {' and '.join(given) or 'none'}",
             )
-        if not names or not cmd.controller(s):
+        used = cmd.uses(s)
+        if not names or not used:
             continue
         key = model_key(s, cmd)
         if key not in trains:
@@ -376,14 +377,14 @@ def _check_scenarios(spec: SweepSpec) -> None:
         train, uses = trains[key]
         for name in names:
             pattern = parameter_pattern(name)
-            hit = next((p for p in uses if pattern.fullmatch(p)), None)
+            hit = next((p for p, (use, _) in uses.items() if use in used and pattern.fullmatch(p)), None)
             if hit is not None:
                 raise SpecError(
                     spec.source,
                     _location(spec, name),
-                    f"the {spec.command} command's controller takes the {uses[hit]} of train {train!r} "
-                    f"from the train file, not from the parameter vector, so it would not follow "
-                    f"{name!r} ({hit!r}); sweep it with forward or inverse, or not at all",
+                    f"the {spec.command} command takes the {uses[hit][1]} of train {train!r} from the "
+                    f"train file, not from the parameter vector, so it would not follow {name!r} "
+                    f"({hit!r}); sweep it with another command, or not at all",
                 )
 
 
