@@ -389,7 +389,8 @@ def starting_check(model: TrainModel) -> None:
     """Refuse a route whose steepest climb needs more force than the train can start with.
 
     The starting force is every motor's at standstill, ``2 n Kt / r_w`` per ampere (Eq. 7)
-    times the current limit, or ``V_max / R`` where that is lower (Eq. 6 at rest). The
+    times the current limit, or times ``V_max / R`` where that is lower (no back-EMF at
+    rest, Eqs. 4-6). The
     force needed is the whole weight's component on the steepest gradient the reference
     body meets (which a point-mass model feels; a train of many bodies spreads over
     gentler ones) plus the Davis constant terms. Where it exceeds the starting force, a
@@ -401,6 +402,8 @@ def starting_check(model: TrainModel) -> None:
     SettingsError
         The train cannot climb the route's steepest gradient.
     """
+    from rail_ocp.simulate.integrate import finish_point
+
     train, route = model.train, model.route
     force_N = 0.0
     for m in train.motors:
@@ -408,8 +411,6 @@ def starting_check(model: TrainModel) -> None:
         if train.current_max_A is not None:
             amps = min(amps, train.current_max_A)
         force_N += m.count * len(m.wheelsets) * 2.0 * m.torque_Nm_per_A / (0.5 * m.wheel_diameter_m) * amps
-    from rail_ocp.simulate.integrate import finish_point
-
     start_m = float(model.initial_state()[0])
     chainage = np.linspace(start_m, finish_point(model)[1], 20001)
     gradient = np.asarray(model.geometry.gradient_at(chainage), dtype=float)
