@@ -319,7 +319,7 @@ body = "front"
 """
 
 ECO_TRAIN = "ttobench:NL_Intercity_VIRM6"
-ECO_INTERVAL_S = 2.0  # coarse: the plumbing, not the optimum's accuracy
+ECO_INTERVAL_M = 50.0  # coarse: the plumbing, not the optimum's accuracy
 ECO_TRIP_TIMES_S = (150.0, 40.0, 200.0)  # 40 s is below the minimum running time (about 112 s)
 # Figures that do not depend on the machine's speed (the timings do).
 ECO_FIGURES = (
@@ -353,7 +353,7 @@ def eco_swept(client, short_line, tmp_path_factory):
                 "route": str(short_line),
                 "train": ECO_TRAIN,
                 "fidelity": "point",
-                "interval": ECO_INTERVAL_S,
+                "interval": ECO_INTERVAL_M,
             },
             "grid": {"trip_time": list(ECO_TRIP_TIMES_S)},
         }
@@ -373,7 +373,7 @@ def test_eco_sweep_equals_serial_solve_eco_runs(eco_swept, short_line, client):
         load_consist(ECO_TRAIN, fidelity="point"), load_route(short_line), ModelOptions(yaw=False)
     )
     for _, row in ok.iterrows():
-        ref = solve_eco(model, EcoSettings(interval_s=ECO_INTERVAL_S), trip_time_s=row["trip_time"])
+        ref = solve_eco(model, EcoSettings(interval_m=ECO_INTERVAL_M), trip_time_s=row["trip_time"])
         flat = flatten_summary({k: ref.summary[k] for k in ECO_FIGURES})
         assert flat  # the figures compared are the summary's, flattened as the row's
         for key, value in flat.items():
@@ -392,7 +392,9 @@ def test_failing_eco_scenario_recorded_while_the_others_finish(eco_swept):
     failed = frame[frame["status"] == "failed"]
     assert list(failed["trip_time"]) == [40.0]
     (error,) = failed["error"]
-    assert error.startswith("InverseError: Ipopt did not converge: status Infeasible_Problem_Detected")
+    assert error.startswith(
+        "InverseError: Ipopt did not converge on short: status Infeasible_Problem_Detected"
+    )
     assert "\n" not in error
     assert "trip time 40.0 s is below the flat-out run's" in failed["warnings"].iloc[0]
     assert (frame.loc[frame["status"] == "ok", "ipopt_status"] == "Solve_Succeeded").all()

@@ -449,7 +449,7 @@ def _eco(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any],
     reserve = s.get("time_reserve")
     result = solve_eco(
         model,
-        EcoSettings(**({"interval_s": s["interval"]} if "interval" in s else {})),
+        EcoSettings(**({"interval_m": s["interval"]} if "interval" in s else {})),
         trip_time_s=s.get("trip_time"),
         time_reserve=None if reserve is None else reserve / 100.0,
         minimum_time=bool(s.get("minimum_time", False)),
