@@ -95,3 +95,92 @@ def test_the_test_route_is_integrated_as_compiled_code(model, monkeypatch):
         integrate._ode_function(model, integrate.resolved(IntegratorSettings(), model))
         is model.ode_for_cvodes
     )
+
+
+def _counting_steps(monkeypatch) -> list[int]:
+    """CVODES's steps of every integrator call from now on."""
+    steps: list[int] = []
+
+    def counting(integ, x0, p):
+        stats: dict = {}
+        xf = call(integ, {integ.index_in("x0"): x0, integ.index_in("p"): p}, stats)
+        steps.append(int(stats["nsteps"]))
+        return xf[integ.index_out("xf")]
+
+    monkeypatch.setattr(integrate, "_integrate", counting)
+    return steps
+
+
+def _fresh(model, **kwargs):
+    """A feedback run with nothing of the model's cache of loops and integrators."""
+    integrate._CACHE.pop(model, None)
+    return integrate.simulate_feedback(model, **kwargs)
+
+
+def test_a_cached_loop_gives_what_a_fresh_one_gives_for_another_gain_and_mass(model):
+    # the integrators are kept per model and law; the gain and the parameter vector are
+    # parameters of the DAE, so a run with other values through the kept integrators must
+    # be the run a fresh build gives, to the bit
+    from rail_ocp.simulate.integrate import FeedbackSettings
+
+    p = model.parameter_vector()
+    p[model.parameter_names.index("loco.carbody mass [kg]")] *= 1.1
+    fb = FeedbackSettings(gain_V_per_mps=300.0)
+    integrate.simulate_feedback(model)  # the loop of this law is in the cache now
+    kept = integrate.simulate_feedback(model, fb, p=p)
+    assert len(integrate._CACHE[model]) >= 2  # the loop and the reference, not rebuilt
+    fresh = _fresh(model, feedback=fb, p=p)
+    np.testing.assert_array_equal(kept.states, fresh.states)
+    np.testing.assert_array_equal(kept.voltage_V, fresh.voltage_V)
+    assert kept.journey_time_s == fresh.journey_time_s
+    default = integrate.simulate_feedback(model)
+    # and the other gain and mass did change the run (the cache did not hand back the first)
+    assert abs(default.journey_time_s - kept.journey_time_s) > 1e-3
+
+
+def test_the_last_chunk_stops_soon_after_the_finish_and_changes_nothing_before_it(model, monkeypatch):
+    steps = _counting_steps(monkeypatch)
+    cut = _fresh(model)
+    cut_steps = list(steps)
+    steps.clear()
+    monkeypatch.setattr(integrate, "_chunk_to_finish", lambda n_plan, *_: n_plan)
+    whole = _fresh(model)
+    assert len(cut_steps) == len(steps) == 5  # the same chunks, the last one shorter
+    assert cut_steps[:-1] == steps[:-1]
+    assert cut_steps[-1] < 0.5 * steps[-1]  # 20 s of output after a finish 0.37 s into it
+    np.testing.assert_array_equal(cut.time_s, whole.time_s)
+    np.testing.assert_array_equal(cut.states, whole.states)
+    assert cut.journey_time_s == whole.journey_time_s
+
+
+def test_chunk_to_finish_halves_while_the_finish_stays_inside():
+    # 0.17 m at 0.45 m/s: 1.25 * 0.378 s + 1 s = 1.47 s, 147 intervals of 0.01 s
+    assert integrate._chunk_to_finish(2000, 0.17, 0.45, 0.01) == 250
+    assert integrate._chunk_to_finish(2000, 100.0, 0.45, 0.01) == 2000  # not in this chunk
+    assert integrate._chunk_to_finish(2000, 0.17, 0.0, 0.01) == 2000  # standing: no guess
+    assert integrate._chunk_to_finish(1937, 0.0, 1.0, 0.01) == 1937  # odd: never cut
+
+
+def test_the_finish_position_is_the_models_body_position(model):
+    rng = np.random.default_rng(3)
+    x = model.initial_state()[:, None] + rng.normal(scale=0.1, size=(model.nx, 7))
+    loop = integrate._build_loop(
+        model, (ca.SX(0), None, ca.SX.sym("V"), ca.SX.sym("t")), model.ode_with_brake,
+        integrate.resolved(IntegratorSettings(), model),
+    )  # fmt: skip
+    body, _ = integrate.finish_point(model)
+    fun = ca.Function("pos", [model.x], [model.body_positions_expr(model.x)[body]])
+    want = np.array([float(fun(x[:, k])) for k in range(x.shape[1])])
+    np.testing.assert_allclose(loop.finish_position(x), want, rtol=1e-15, atol=1e-12)
+    assert np.ptp(want) > 0.1  # the state does move the body
+
+
+def test_call_along_builds_each_map_once():
+    fun = _fun()
+    x, p = np.ones((3, 5)), np.array([1.0, 2.0])
+    call_along(fun, [x], [p])
+    mapped = numeric._MAPPED[fun][5]
+    again = call_along(fun, [2 * x], [p])  # through the kept map, on other values
+    assert numeric._MAPPED[fun][5] is mapped
+    want = fun.map(5)(2 * x, np.repeat(p[:, None], 5, axis=1))
+    np.testing.assert_array_equal(again[0], np.array(want[0]))

@@ -11,6 +11,7 @@ passed as the C-ordered transpose of its NumPy array.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import casadi as ca
@@ -19,6 +20,18 @@ import numpy as np
 __all__ = ["call", "call_along"]
 
 BLOCK = 256  # samples per mapped call in call_along
+
+# fun.map(block) of each function call_along has seen, for as long as the function lives:
+# building one costs about 2.5 us per sample (0.7 ms for a block), a run calls it several times.
+_MAPPED: weakref.WeakKeyDictionary[ca.Function, dict[int, ca.Function]] = weakref.WeakKeyDictionary()
+
+
+def _mapped(fun: ca.Function, block: int) -> ca.Function:
+    """``fun.map(block)``, built once per function and block."""
+    per_block = _MAPPED.setdefault(fun, {})
+    if block not in per_block:
+        per_block[block] = fun.map(block)
+    return per_block[block]
 
 
 def call(
@@ -110,7 +123,7 @@ def call_along(
         inputs.append(rows)
     repeated = [np.tile(np.asarray(v, dtype=float).ravel(order="F"), (block, 1)) for v in shared]
     outputs = [np.empty((n_pad, fun.sparsity_out(k).nnz())) for k in range(fun.n_out())]
-    buffer, trigger = fun.map(block).buffer()
+    buffer, trigger = _mapped(fun, block).buffer()
     for i, rows in enumerate(repeated, start=len(inputs)):
         buffer.set_arg(i, memoryview(rows))
     for start in range(0, n_pad, block):

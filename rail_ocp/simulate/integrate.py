@@ -12,8 +12,10 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import field, replace
-from typing import Literal
+import weakref
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -38,6 +40,7 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 class SimulationError(RailOcpError, RuntimeError):
@@ -207,36 +210,128 @@ def finish_point(model: TrainModel) -> tuple[int, float]:
     return body, finish
 
 
-def _run(
-    model: TrainModel,
-    voltage: ca.SX,
-    brake: ca.SX | None,
-    extra: ca.SX,
-    extra_values: np.ndarray,
-    t: ca.SX,
-    p: np.ndarray,
-    settings: IntegratorSettings,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """Integrate chunk by chunk until the finish body passes the finish chainage.
+@dataclass
+class _Loop:
+    """What CVODES needs for one control law around one model, built once and kept for
+    every later run of the same model, law and settings (:func:`_cached`): the DAE and its
+    options, the law as functions, and the integrators by chunk length. Building them
+    costs 5-10 ms on the test route, a tenth of the run; a study runs the same model many
+    times with other parameter values, and ``p`` and the law's own symbols (the gain, a
+    voltage) are parameters of the DAE, not part of it."""
 
-    ``voltage`` is an expression of the state ``model.x``, the time ``t`` and the symbols
-    ``extra``; the integrator works on chunks of equal length, so absolute time enters
-    as a parameter ``t0`` and one integrator serves every chunk.
-    """
-    body, finish = finish_point(model)
-    n_full = max(1, round(settings.chunk_s / settings.dt_s))
+    dae: dict
+    opts: dict
+    control: ca.Function  # (x, t in the chunk, p with the law's symbols and t0) -> voltage, brake
+    along: ca.Function  # (x, t, the law's symbols) -> voltage, brake
+    finish_row: np.ndarray  # the finish body's chainage is finish_row @ x + finish_offset
+    finish_offset: float
+    integrators: dict[int, ca.Function] = field(default_factory=dict)
+
+    def integrator(self, n: int, dt_s: float) -> ca.Function:
+        """The integrator over ``n`` output intervals of ``dt_s``."""
+        if n not in self.integrators:
+            grid = dt_s * np.arange(1, n + 1)
+            self.integrators[n] = ca.integrator("train", "cvodes", self.dae, 0.0, grid, self.opts)
+        return self.integrators[n]
+
+    def finish_position(self, x: np.ndarray) -> np.ndarray:
+        """The finish body's chainage at each column of ``x`` (a state, or states)."""
+        return self.finish_row @ x + self.finish_offset
+
+
+# The objects a run builds from its model and settings only, by model (weakly: they go
+# with it) and by a key that names everything else they are built from.
+_CACHE: weakref.WeakKeyDictionary[TrainModel, dict[tuple, object]] = weakref.WeakKeyDictionary()
+
+
+def _cached(model: TrainModel, key: tuple | None, build: Callable[[], T]) -> T:
+    """``build()``, once per ``model`` and ``key`` (every time where ``key`` is ``None``)."""
+    if key is None:
+        return build()
+    per_model = _CACHE.setdefault(model, {})
+    if key not in per_model:
+        per_model[key] = build()
+    return per_model[key]  # type: ignore[return-value]
+
+
+# A control law: the voltage and brake force (None: no brakes) as expressions of the state
+# model.x, the time t and the law's own symbols ``extra``: (voltage, brake, extra, t).
+Law = tuple[ca.SX, ca.SX | None, ca.SX, ca.SX]
+
+
+def _build_loop(model: TrainModel, law: Law, ode_fn: ca.Function, settings: IntegratorSettings) -> _Loop:
+    """The :class:`_Loop` of ``law`` around ``ode_fn``."""
+    voltage, brake, extra, t = law
+    body, _ = finish_point(model)
     t0 = ca.SX.sym("t0")
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
-    ode_fn = _ode_function(model, settings)
     sym = _symbol_type(model, ode_fn)
     control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
     x_s, t_s, p_s = sym.sym("x", model.nx), sym.sym("t"), sym.sym("p", pall.numel())
     volt_s, brake_s = control(x_s, t_s, p_s)
     dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])}
-    opts = _cvodes_options(model, settings)
-    integrators: dict[int, ca.Function] = {}  # by chunk length
-    finish_pos = ca.Function("finish_pos", [model.x], [model.body_positions_expr(model.x)[body]])
+    # A body's chainage is linear in the state (the reference body's plus lengths and
+    # deflections, docs/model.md), so the finish check needs no CasADi call per sample.
+    position = model.body_positions_expr(model.x)[body]
+    if not ca.is_linear(position, model.x) or ca.depends_on(position, model.p):
+        raise AssertionError("a body's chainage must be linear in the state and free of parameters")
+    row = np.array(ca.evalf(ca.jacobian(position, model.x))).ravel()
+    offset = float(ca.evalf(ca.substitute(position, model.x, ca.DM.zeros(model.nx))))
+    return _Loop(
+        dae=dae,
+        opts=_cvodes_options(model, settings),
+        control=control,
+        along=ca.Function("u", [model.x, t, extra], [voltage, brake]),
+        finish_row=row,
+        finish_offset=offset,
+    )
+
+
+# The chunk in which the train will reach the finish is cut to what it needs: the time to
+# the finish at the speed it has, times this factor, plus FINISH_MARGIN_S.
+FINISH_FACTOR = 1.25
+FINISH_MARGIN_S = 1.0
+
+
+def _chunk_to_finish(n_plan: int, remaining_m: float, speed_mps: float, dt_s: float) -> int:
+    """Output intervals of the next chunk: ``n_plan``, or where the finish lies well inside
+    it at the present speed, ``n_plan`` halved as often as the finish stays inside (a few
+    lengths only, so that the integrators of a study are built once)."""
+    if speed_mps <= 0.0:
+        return n_plan
+    need = (FINISH_FACTOR * remaining_m / speed_mps + FINISH_MARGIN_S) / dt_s
+    n = n_plan
+    while n % 2 == 0 and n // 2 >= need:
+        n //= 2
+    return n
+
+
+def _run(
+    model: TrainModel,
+    law: Callable[[], Law],
+    extra_values: np.ndarray,
+    p: np.ndarray,
+    settings: IntegratorSettings,
+    key: tuple | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Integrate chunk by chunk until the finish body passes the finish chainage.
+
+    ``law()`` builds the control law (:data:`Law`), with ``extra_values`` for its symbols;
+    the integrator works on chunks of equal length, so absolute time enters as a
+    parameter ``t0`` and one integrator serves every chunk. ``key`` names the law for the
+    cache of :func:`_cached` (everything it is built from besides the model; ``None``:
+    built for this run only), where the integrators are kept for the next run.
+    """
+    _, finish = finish_point(model)
+    n_full = max(1, round(settings.chunk_s / settings.dt_s))
+    ode_fn = _ode_function(model, settings)
+    loop = _cached(
+        model,
+        None if key is None else ("loop", key, settings, ode_fn),
+        lambda: _build_loop(model, law(), ode_fn, settings),
+    )
+    speed_row = model.slices()["v"].start + model.ref
 
     x = model.initial_state()
     xs, ts = [x.reshape(-1, 1)], [np.array([0.0])]
@@ -244,19 +339,18 @@ def _run(
     # The first chunk is a 32nd of the others: a run that diverges from the start (a loop
     # past its critical gain, unclipped) is stopped after it. The second ends where the
     # first would have ended, so the chunks (where CVODES restarts) lie where they would
-    # without the check.
+    # without the check. A chunk cut short before the finish (_chunk_to_finish) is
+    # followed by the rest of it, for the same reason.
     n_chunk = max(1, -(-n_full // 32))
     n_next = n_full - n_chunk if n_full > n_chunk else n_full
     while True:
         grid = settings.dt_s * np.arange(1, n_chunk + 1)
-        if n_chunk not in integrators:
-            integrators[n_chunk] = ca.integrator("train", "cvodes", dae, 0.0, grid, opts)
-        integ = integrators[n_chunk]
+        integ = loop.integrator(n_chunk, settings.dt_s)
         if t_start >= settings.t_max_s:
             v_now = x[model.slices()["v"]][model.ref]
             raise SimulationError(
                 f"the train did not reach the finish within t_max = {settings.t_max_s} s: it is at "
-                f"{float(finish_pos(x)):.1f} m of {finish:.1f} m, at {v_now:.3f} m/s"
+                f"{float(loop.finish_position(x)):.1f} m of {finish:.1f} m, at {v_now:.3f} m/s"
                 + (" (it rolls back: the traction cannot overcome the gradient)" if v_now < -0.01 else "")
                 + (" (it stalled: the traction cannot hold it there)" if abs(v_now) <= 0.01 else "")
             )
@@ -266,13 +360,13 @@ def _run(
         except RuntimeError:
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
-            xf = _in_pieces(dae, opts, settings, n_chunk, x, p, extra_values, t_start)
+            xf = _in_pieces(loop.dae, loop.opts, settings, n_chunk, x, p, extra_values, t_start)
         _check_physical(model, xf, t_start + grid)
-        pos = call_along(finish_pos, [xf])[0]
+        pos = loop.finish_position(xf)
         report_progress(min(float(pos[-1]), finish), finish, "simulation", "m of route")
         crossed = _crossing(
             np.concatenate([[t_start], t_start + grid]),
-            np.concatenate([call(finish_pos, [x])[0][0], pos]),
+            np.concatenate([[loop.finish_position(x)], pos]),
             finish,
         )
         if crossed is not None:
@@ -284,19 +378,21 @@ def _run(
         ts.append(t_start + grid)
         if t_start > 1.0 and np.all(np.abs(xf[model.slices()["v"], -1]) < 1e-4):
             pall_now = np.concatenate([p, extra_values, [t_start]])
-            volt_now = float(control(xf[:, -1], grid[-1], pall_now)[0])
+            volt_now = float(loop.control(xf[:, -1], grid[-1], pall_now)[0])
             raise SimulationError(
                 f"the train stalled at t = {t_start + grid[-1]:.1f} s at {xf[0, -1]:.2f} m, before the finish: "
                 + _stall_cause(model, float(xf[0, -1]), volt_now)
             )
         x = xf[:, -1]
         t_start += grid[-1]
-        n_chunk, n_next = n_next, n_full
+        n_chunk = _chunk_to_finish(n_next, finish - float(pos[-1]), float(x[speed_row]), settings.dt_s)
+        n_next = n_next - n_chunk if n_chunk < n_next else n_full
     t_all = np.concatenate(ts)
     x_all = np.hstack(xs)
-    u_fun = ca.Function("u", [model.x, t, extra], [voltage, brake])
-    u_all, b_all = call_along(u_fun, [x_all, t_all], [extra_values])
-    _check_physical(model, x_all, t_all, u_all)
+    u_all, b_all = call_along(loop.along, [x_all, t_all], [extra_values])
+    # The states were checked chunk by chunk: the whole check again only for a voltage out of bounds.
+    if not np.all(np.abs(u_all) <= physical_bounds(model)["voltage_abs_max_V"]):
+        _check_physical(model, x_all, t_all, u_all)
     return t_all, x_all, u_all, b_all, float(finish_time)
 
 
@@ -449,9 +545,12 @@ def simulate_forward(
     """Forward simulation at a constant track voltage, from rest to the finish."""
     settings = resolved(settings or IntegratorSettings(), model)
     p = model.p0 if p is None else p
-    t = ca.SX.sym("t")
-    v_sym = ca.SX.sym("V")
-    t_all, x_all, u_all, _, t_fin = _run(model, v_sym, None, v_sym, np.array([voltage_V]), t, p, settings)
+
+    def law() -> Law:
+        v_sym = ca.SX.sym("V")
+        return v_sym, None, v_sym, ca.SX.sym("t")
+
+    t_all, x_all, u_all, _, t_fin = _run(model, law, np.array([voltage_V]), p, settings, key=("forward",))
     log.info("forward simulation at %.3f V reached the finish at t = %.2f s", voltage_V, t_fin)
     return Solution(model, "forward", t_all, x_all, u_all, p, None, t_fin, {"voltage_V": voltage_V})
 
@@ -525,19 +624,27 @@ def simulate_feedback(
     feedback = feedback or FeedbackSettings()
     settings = resolved(settings or IntegratorSettings(), model)
     p = model.p0 if p is None else p
-    reference = Reference(
-        feedback.reference,
-        model.route,
-        model.train.length_m,
-        brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+    reference = _cached(
+        model,
+        ("reference", feedback.reference),
+        lambda: Reference(
+            feedback.reference,
+            model.route,
+            model.train.length_m,
+            brake_deceleration_mps2=model.train.brake_deceleration_mps2,
+        ),
     )
-    t = ca.SX.sym("t")
-    gain = ca.SX.sym("K")
-    voltage, brake = feedback_control(model, reference, feedback, t, gain)
+    has_brake = model.train.brake_max_force_N > 0 and feedback.clip
+
+    def law() -> Law:
+        t, gain = ca.SX.sym("t"), ca.SX.sym("K")
+        return (*feedback_control(model, reference, feedback, t, gain), gain, t)
+
     try:
         t_all, x_all, u_all, b_all, t_fin = _run(
-            model, voltage, brake, gain, np.array([feedback.gain_V_per_mps]), t, p, settings
-        )
+            model, law, np.array([feedback.gain_V_per_mps]), p, settings,
+            key=("feedback", feedback.reference, feedback.clip),
+        )  # fmt: skip
     except DivergedError as exc:
         raise DivergedError(f"{exc}; {_loop_verdict(model, feedback, reference, p)}") from None
     log.info("feedback IS with K = %g reached the finish at t = %.2f s", feedback.gain_V_per_mps, t_fin)
@@ -555,7 +662,7 @@ def simulate_feedback(
             "desired_speed_mps": reference.desired_speed_mps,
             "reference_profile": reference.settings.profile,
         },
-        brake_N=b_all if brake is not None else None,
+        brake_N=b_all if has_brake else None,
     )
 
 
@@ -584,9 +691,13 @@ def _reference_along(
     model: TrainModel, reference: Reference, t_s: np.ndarray, x_all: np.ndarray
 ) -> np.ndarray:
     """The reference speed along a trajectory (:meth:`Reference.speed_along`, in one call)."""
-    t = ca.SX.sym("t")
-    front = model.body_positions_expr(model.x)[model.train.front_index]
-    fun = ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
+
+    def build() -> ca.Function:
+        t = ca.SX.sym("t")
+        front = model.body_positions_expr(model.x)[model.train.front_index]
+        return ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
+
+    fun = _cached(model, ("reference_along", reference.settings), build)
     return call_along(fun, [x_all, t_s])[0]
 
 
