@@ -22,6 +22,10 @@ Accuracy: the steady speed and voltage on each of the five sections long enough 
 (``Solution.section_steady``) against the closed forms of ``rail_ocp.model.steady``
 (``feedback_steady``), as ``tests/test_simulation.py`` checks them (1e-4 m/s, 1e-3 V).
 
+The outputs along the run (``Solution.outputs``: forces, currents, positions, power at
+each of the 6,038 samples; what every summary figure reads) are timed as well, by the
+model's compiled library and interpreted, alternating.
+
 CVODES's counters (steps, right-hand sides, Jacobians, linear-solver setups) of one run
 are recorded too, and a table of ``rtol`` against time, work and accuracy (against the
 closed forms and against a run at ``rtol`` 1e-10): the test route's ``rtol`` 1e-6 was
@@ -128,6 +132,33 @@ class ScipyLoop:
     def solution(self, t: np.ndarray, x: np.ndarray, t_fin: float) -> Solution:
         u, b = call_along(self.control, [x, t], [np.array([GAIN_V_PER_MPS])])
         return Solution(self.model, "feedback", t, x, u, self.model.p0, None, t_fin, {}, brake_N=b)
+
+
+def outputs_timing(model: TrainModel, sol: Solution, runs: int) -> dict[str, float]:
+    """Medians of ``Solution.outputs`` along ``sol`` by the compiled library and by
+    CasADi's interpreter, alternating, and the largest difference between the two."""
+    n = sol.time_s.size
+    along = [sol.states, np.asarray(sol.voltage_V).reshape(1, -1), np.zeros((1, n))]
+    funs = {"compiled": model.ode_for_cvodes_compiled.extra("outputs"), "interpreted": model.outputs}
+    if funs["compiled"] is None:
+        return {}
+    times: dict[str, list[float]] = {k: [] for k in funs}
+    values = {}
+    for _ in range(runs):
+        for name, fun in funs.items():
+            t0 = time.perf_counter()
+            values[name] = call_along(fun, along, [sol.p])
+            times[name].append(time.perf_counter() - t0)
+    diff = max(
+        float(np.abs(a - b).max()) for a, b in zip(values["compiled"], values["interpreted"], strict=True)
+    )
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {
+        "compiled_median_s": med["compiled"],
+        "interpreted_median_s": med["interpreted"],
+        "speed_up": med["interpreted"] / med["compiled"],
+        "max_difference": diff,
+    }
 
 
 def steady_errors(sol: Solution) -> dict[str, float]:
@@ -288,6 +319,7 @@ def main() -> None:
         "runs": args.runs,
         "results": rows,
         "cvodes_counters": cvodes_counters(model),
+        "outputs": outputs_timing(model, ours, args.runs),
         "tolerances": tolerance_table(model, args.runs),
         "against_baseline": against_checkout(args.baseline, 3, args.runs) if args.baseline else None,
         "compiled_model": loop.compiled,
@@ -318,6 +350,10 @@ def main() -> None:
             f"{r['max_steady_speed_error_mps']:9.2e}  {r['max_steady_voltage_error_V']:9.2e}"
         )
     print(f"load average before {load_before}, after {load_after}; CVODES: {result['cvodes_counters']}")
+    if result["outputs"]:
+        o = result["outputs"]
+        print(f"Solution.outputs: compiled {o['compiled_median_s']:.4f} s, interpreted "
+              f"{o['interpreted_median_s']:.4f} s ({o['speed_up']:.1f}x), max difference {o['max_difference']:.2g}")  # fmt: skip
     if result["against_baseline"]:
         b = result["against_baseline"]
         print(f"against {b['baseline']}: {b['median_s']} (wall), {b['median_cpu_s']} (CPU); "

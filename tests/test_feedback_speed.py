@@ -184,3 +184,51 @@ def test_call_along_builds_each_map_once():
     assert numeric._MAPPED[fun][5] is mapped
     want = fun.map(5)(2 * x, np.repeat(p[:, None], 5, axis=1))
     np.testing.assert_array_equal(again[0], np.array(want[0]))
+
+
+def test_outputs_come_from_the_compiled_library_and_are_its_interpreted_values(feedback_sol, model):
+    # the outputs are compiled into the model's library; a run loads it, and a Solution's
+    # outputs are then evaluated by the compiled code, to the same values
+    compiled = model.ode_for_cvodes_compiled
+    assert compiled.loaded is not None  # the fixture's run loaded the library
+    fast = compiled.extra("outputs")
+    assert fast is not None and fast.class_name() == "External"
+    n = feedback_sol.time_s.size
+    along = [feedback_sol.states, feedback_sol.voltage_V.reshape(1, -1), np.zeros((1, n))]
+    got = call_along(fast, along, [feedback_sol.p])
+    want = call_along(model.outputs, along, [feedback_sol.p])
+    for name, g, w in zip(model.output_names, got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(w).max()), err_msg=name)
+    assert np.ptp(feedback_sol.outputs["power_W"]) > 0.1  # a run that draws power, not zeros
+
+
+def test_a_background_build_compiles_the_extra_functions_too(tmp_path, monkeypatch):
+    import time
+
+    from rail_ocp.model import compiled as comp
+
+    if comp.compiler() is None:
+        pytest.skip("no C compiler")
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    fun = ca.Function("tiny_main", [x, u], [ca.vertcat(x[1], -x[0] * u)])
+    extra = ca.Function("tiny_extra", [x, u], [ca.sin(x[0]) * u + x[1] ** 3])
+    check = [np.array([0.3, -1.2]), np.array(0.7)]
+    assert comp.Compiled(fun, check, extra=[extra]).get(background=True) is None  # building
+    deadline = time.monotonic() + 120
+    while True:
+        again = comp.Compiled(fun, check, extra=[extra])
+        if again.get(background=True) is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    got = again.extra("tiny_extra")
+    assert got is not None and got.class_name() == "External"
+    point = [np.array([1.1, 0.4]), np.array(-2.0)]
+    assert float(got(*point)) == pytest.approx(float(extra(*point)), rel=1e-14)
+    assert float(got(*point)) == pytest.approx(np.sin(1.1) * -2.0 + 0.4**3, rel=1e-14)
+    for _ in range(50):  # the build removes its serialized functions and its lock as it ends
+        if not list(cache.glob(".*.casadi")) and not list(cache.glob("*.lock")):
+            break
+        time.sleep(0.1)
+    assert not list(cache.glob(".*.casadi"))

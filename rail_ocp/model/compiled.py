@@ -48,7 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -106,13 +106,21 @@ class Compiled:
     check_inputs
         Inputs at which the compiled function and its Jacobian must reproduce ``fun``'s
         (to 1e-10 relative) before they are used; a library that does not is built again.
+    extra
+        Functions of the same inputs compiled into the same library, without their
+        Jacobians (:meth:`extra`), checked at ``check_inputs`` as ``fun`` is: one compiler
+        run and one cache entry for a model's right-hand side and its outputs.
     """
 
-    def __init__(self, fun: ca.Function, check_inputs: list[np.ndarray]) -> None:
+    def __init__(
+        self, fun: ca.Function, check_inputs: list[np.ndarray], extra: Sequence[ca.Function] = ()
+    ) -> None:
         self.fun = fun
         self.check_inputs = check_inputs
+        self.extras = list(extra)
         self._key: str | None = None  # found on first use: hashing costs 0.05-0.3 s
         self._loaded: ca.Function | None = None
+        self._loaded_extra: dict[str, ca.Function] = {}
         self._failed = False  # the cache or the compiler failed on it in this process
         self._said: set[str] = set()  # the warnings given
 
@@ -120,6 +128,11 @@ class Compiled:
     def loaded(self) -> ca.Function | None:
         """The compiled function if this process has loaded it, else ``None``."""
         return self._loaded
+
+    def extra(self, name: str) -> ca.Function | None:
+        """The compiled extra function called ``name`` if this process has loaded the
+        library (:meth:`get` loads it), else ``None``; it never compiles."""
+        return self._loaded_extra.get(name)
 
     def _warn(self, message: str) -> None:
         """Log ``message`` as a warning the first time, later at INFO level: one warning
@@ -162,20 +175,21 @@ class Compiled:
             return None
         if self._key is None:
             key = hashlib.sha256()
-            for part in (ca.__version__, " ".join(cc + list(FLAGS)), self.fun.serialize()):
+            parts = [ca.__version__, " ".join(cc + list(FLAGS)), self.fun.serialize()]
+            for part in parts + [f.serialize() for f in self.extras]:
                 key.update(part.encode())
             self._key = key.hexdigest()[:32]
         library = folder / f"{name}_{self._key}.so"
         _clean(folder)
         problem = None  # what is wrong with the cached library; None where there is none
         if os.path.lexists(library):
-            self._loaded, problem = _load(self.fun, library, self.check_inputs)
+            self._loaded, problem = self._load(library)
             if self._loaded is not None:
                 return self._loaded
         found = f"cannot use {library} ({problem})" if problem else None
         if background:
             try:
-                started = _build_in_background(self.fun, cc, library)
+                started = _build_in_background(self.fun, cc, library, self.extras)
             except (_CacheError, OSError) as exc:
                 what = f"{found}; nor" if found else "cannot"
                 self._warn(f"{what} compile {name} in the background into {folder}: {_line(exc)}")
@@ -191,9 +205,9 @@ class Compiled:
             else:
                 log.info("%s is being compiled in the background; interpreted for now", name)
             return None
-        error = _build(self.fun, cc, library)
+        error = _build(self.fun, cc, library, self.extras)
         if error is None:
-            self._loaded, error = _load(self.fun, library, self.check_inputs)
+            self._loaded, error = self._load(library)
         if error is None:
             if found:
                 self._warn(f"{found}; compiled it again")
@@ -203,6 +217,13 @@ class Compiled:
             self._warn(error)
         self._failed = self._loaded is None
         return self._loaded
+
+    def _load(self, library: Path) -> tuple[ca.Function | None, str | None]:
+        """:func:`_load` of the function and its extras; the extras are kept by name."""
+        loaded, problem = _load(self.fun, library, self.check_inputs, self.extras)
+        if loaded is not None:
+            self._loaded_extra = {f.name(): ca.external(f.name(), str(library)) for f in self.extras}
+        return loaded, problem
 
 
 def _line(exc: BaseException) -> str:
@@ -430,7 +451,7 @@ def _identity(info: os.stat_result) -> tuple[int, ...]:
 
 
 def _load(
-    fun: ca.Function, library: Path, check_inputs: list[np.ndarray]
+    fun: ca.Function, library: Path, check_inputs: list[np.ndarray], extra: Sequence[ca.Function] = ()
 ) -> tuple[ca.Function | None, str | None]:
     """The library's function and ``None`` if it is the one built (its digest is the
     recorded one), loads and reproduces ``fun``; else ``None`` and why not. Nothing that
@@ -448,15 +469,19 @@ def _load(
             if _identity(os.lstat(library)) != _identity(info):
                 return None, "it was replaced while it was checked"
             ext = ca.external(fun.name(), str(library))
+            extra_ext = [ca.external(f.name(), str(library)) for f in extra]
         if not _agrees(ext, fun, check_inputs):
             return None, f"it does not reproduce {fun.name()}"
+        for e, f in zip(extra_ext, extra, strict=True):
+            if not _agrees(e, f, check_inputs, jacobian=False):
+                return None, f"it does not reproduce {f.name()}"
     except (OSError, _CacheError, RuntimeError) as exc:
         return None, _line(exc)
     log.info("%s: compiled code from %s", fun.name(), library)
     return ext, None
 
 
-def _build(fun: ca.Function, cc: list[str], library: Path) -> str | None:
+def _build(fun: ca.Function, cc: list[str], library: Path, extra: Sequence[ca.Function] = ()) -> str | None:
     """Generate and compile into ``library``; ``None``, or why it failed. The library is
     compiled in a private temporary folder, synced to the disk, its digest recorded, and
     renamed into place, so that no partial or unrecorded file is ever under its name."""
@@ -467,6 +492,8 @@ def _build(fun: ca.Function, cc: list[str], library: Path) -> str | None:
             gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
             gen.add(fun)
             gen.add(fun.jacobian())
+            for f in extra:
+                gen.add(f)
             gen.generate(tmp + os.sep)
             target = Path(tmp) / library.name
             run = subprocess.run(
@@ -494,9 +521,13 @@ def _build(fun: ca.Function, cc: list[str], library: Path) -> str | None:
     return None
 
 
-def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> bool:
-    """Start ``python -m rail_ocp.model.compiled`` on the serialized ``fun``, detached;
-    ``False`` if a live process holds the library's lock (is building it already)."""
+def _build_in_background(
+    fun: ca.Function, cc: list[str], library: Path, extra: Sequence[ca.Function] = ()
+) -> bool:
+    """Start ``python -m rail_ocp.model.compiled`` on the serialized ``fun`` (and its
+    ``extra`` functions, in ``SOURCE`` with ``.casadi`` replaced by ``.1.casadi``,
+    ``.2.casadi``, ...), detached; ``False`` if a live process holds the library's lock
+    (is building it already)."""
     folder = library.parent
     lock = folder / f".{library.stem}.lock"
     with _guarded(folder):
@@ -516,6 +547,8 @@ def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> bool
             fd, source = tempfile.mkstemp(prefix=f".{library.stem}.", suffix=".casadi", dir=folder)
             with os.fdopen(fd, "w") as fh:
                 fh.write(fun.serialize())
+            for k, f in enumerate(extra, start=1):
+                _write_private(_extra_source(Path(source), k), f.serialize().encode())
             child = subprocess.Popen(
                 [sys.executable, "-m", "rail_ocp.model.compiled", source, str(library), str(lock), *cc],
                 stdin=subprocess.DEVNULL,
@@ -531,12 +564,13 @@ def _build_in_background(fun: ca.Function, cc: list[str], library: Path) -> bool
     return True
 
 
-def _agrees(ext: ca.Function, fun: ca.Function, inputs: list[np.ndarray]) -> bool:
-    """Whether ``ext`` and its Jacobian reproduce ``fun``'s at ``inputs``."""
+def _agrees(ext: ca.Function, fun: ca.Function, inputs: list[np.ndarray], jacobian: bool = True) -> bool:
+    """Whether ``ext`` and (if ``jacobian``) its Jacobian reproduce ``fun``'s at ``inputs``."""
     values = fun.call(inputs)
     pairs = [*zip(ext.call(inputs), values, strict=True)]
-    jac_inputs = [*inputs, *values]
-    pairs += zip(ext.jacobian().call(jac_inputs), fun.jacobian().call(jac_inputs), strict=True)
+    if jacobian:
+        jac_inputs = [*inputs, *values]
+        pairs += zip(ext.jacobian().call(jac_inputs), fun.jacobian().call(jac_inputs), strict=True)
     for a, b in pairs:
         a, b = np.array(a), np.array(b)
         if not np.allclose(a, b, rtol=1e-10, atol=1e-10 * max(1.0, float(np.abs(b).max(initial=0.0)))):
@@ -544,14 +578,25 @@ def _agrees(ext: ca.Function, fun: ca.Function, inputs: list[np.ndarray]) -> boo
     return True
 
 
+def _extra_source(source: Path, k: int) -> Path:
+    """Where a background build's ``k``-th extra function is serialized, next to ``source``."""
+    return source.with_name(source.name.removesuffix(".casadi") + f".{k}.casadi")
+
+
 def _main(argv: list[str]) -> int:
-    """The background build: ``python -m rail_ocp.model.compiled SOURCE LIBRARY LOCK CC...``."""
+    """The background build: ``python -m rail_ocp.model.compiled SOURCE LIBRARY LOCK CC...``
+    (the extra functions in the files of :func:`_extra_source`, if any)."""
     source, library, lock, *cc = argv
+    extras = []
     try:
         fun = ca.Function.deserialize(_read_own(Path(source)).decode())
-        return 0 if _build(fun, cc, Path(library)) is None else 1
+        while _extra_source(Path(source), len(extras) + 1).exists():
+            extras.append(_extra_source(Path(source), len(extras) + 1))
+        extra = [ca.Function.deserialize(_read_own(path).decode()) for path in extras]
+        return 0 if _build(fun, cc, Path(library), extra) is None else 1
     finally:
-        Path(source).unlink(missing_ok=True)
+        for path in [Path(source), *extras]:
+            path.unlink(missing_ok=True)
         Path(lock).unlink(missing_ok=True)
 
 

@@ -185,7 +185,8 @@ class TrainModel:
         """:attr:`ode_for_cvodes` and its Jacobian as compiled C code
         (:class:`rail_ocp.model.compiled.Compiled`: ``ode_for_cvodes_compiled.get()`` is the function, or
         ``None`` where it cannot be compiled; built once per model and kept in a cache on
-        disk). The same values and Jacobian to rounding."""
+        disk). The same values and Jacobian to rounding. :attr:`outputs` is compiled
+        into the same library (``ode_for_cvodes_compiled.extra("outputs")``)."""
         # a check point away from rest, so that every term of the model is exercised
         x = self.initial_state()
         x[self.slices()["v"]] = 10.0
@@ -195,7 +196,7 @@ class TrainModel:
                 x[self.slices()[name]] += 0.01
         u = 0.5 * (self.train.voltage_min_V + self.train.voltage_max_V)
         brake = 0.1 * self.train.brake_max_force_N
-        return Compiled(self.ode_for_cvodes, [x, np.array(u), np.array(brake), self.p0])
+        return Compiled(self.ode_for_cvodes, [x, np.array(u), np.array(brake), self.p0], extra=[self.outputs])
 
     @property
     def nx(self) -> int:
