@@ -258,9 +258,11 @@ def against_checkout(baseline: Path, rounds: int, runs: int) -> dict:
     for _ in range(rounds):
         for name, root in (("baseline", baseline), ("this", here)):
             env = {**os.environ, "PYTHONPATH": str(root)}
+            # run in the checkout: "python -c" puts the working directory first on sys.path
             proc = subprocess.run(
-                [sys.executable, "-c", CHILD, str(runs)], env=env, capture_output=True, text=True, check=True
-            )
+                [sys.executable, "-c", CHILD, str(runs)],
+                env=env, cwd=root, capture_output=True, text=True, check=True,
+            )  # fmt: skip
             out[name].append(json.loads(proc.stdout.strip().splitlines()[-1]))
     med = {n: statistics.median(r["median_s"] for r in rs) for n, rs in out.items()}
     cpu = {n: statistics.median(r["median_cpu_s"] for r in rs) for n, rs in out.items()}
