@@ -77,9 +77,9 @@ class IntegratorSettings:
         1e-5 on full-scale lines. On the test route (feedback IS, K = 500,
         ``bench/bench_feedback_speed.py``) the sections' steady speeds and voltages are
         within 1.31e-7 m/s and 6.53e-5 V of the closed forms at every ``rtol`` from 1e-10
-        to 1e-5 (the rest of the transient, not the integrator); 1e-6 takes 6,343 steps
-        instead of 7,379 for 1e-7, and keeps the yaw within 1.8e-4 rad of a run at
-        ``rtol`` 1e-10 (1e-5: 2.1e-3 rad, and the train no longer turns a quarter circle
+        to 1e-5 (the rest of the transient, not the integrator); 1e-6 takes 5,315 steps
+        instead of 6,720 for 1e-7, and keeps the yaw within 1.9e-4 rad of a run at
+        ``rtol`` 1e-10 (1e-5: 2.4e-3 rad, and the train no longer turns a quarter circle
         to 1e-3 rad), the speed within 1e-7 m/s and the voltage within 5e-5 V. ``atol`` must resolve spring deflections: ``None`` takes
         a fraction of the deflection of the softest link under 1 % of the train's weight,
         1e-6 of it on the G-scale test route (2e-10 m) and 1e-4 on full-scale lines (5e-6 m
