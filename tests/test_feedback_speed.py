@@ -154,8 +154,9 @@ def test_the_last_chunk_stops_soon_after_the_finish_and_changes_nothing_before_i
 
 
 def test_chunk_to_finish_halves_while_the_finish_stays_inside():
-    # 0.17 m at 0.45 m/s: 1.25 * 0.378 s + 1 s = 1.47 s, 147 intervals of 0.01 s
+    # 0.17 m at 0.45 m/s: 2 * 0.378 s + 1 s = 1.76 s, 176 intervals of 0.01 s
     assert integrate._chunk_to_finish(2000, 0.17, 0.45, 0.01) == 250
+    assert integrate._chunk_to_finish(2000, 0.5, 0.45, 0.01) == 500  # 3.22 s: more than 250
     assert integrate._chunk_to_finish(2000, 100.0, 0.45, 0.01) == 2000  # not in this chunk
     assert integrate._chunk_to_finish(2000, 0.17, 0.0, 0.01) == 2000  # standing: no guess
     assert integrate._chunk_to_finish(1937, 0.0, 1.0, 0.01) == 1937  # odd: never cut

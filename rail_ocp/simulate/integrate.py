@@ -289,8 +289,10 @@ def _build_loop(model: TrainModel, law: Law, ode_fn: ca.Function, settings: Inte
 
 
 # The chunk in which the train will reach the finish is cut to what it needs: the time to
-# the finish at the speed it has, times this factor, plus FINISH_MARGIN_S.
-FINISH_FACTOR = 1.25
+# the finish at the speed it has, times this factor, plus FINISH_MARGIN_S. A factor of 2
+# covers a uniform braking to a stop at the finish (the mean speed is half the present
+# one), so that a cut chunk rarely ends before the finish and adds a restart of CVODES.
+FINISH_FACTOR = 2.0
 FINISH_MARGIN_S = 1.0
 
 
