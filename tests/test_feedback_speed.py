@@ -172,8 +172,13 @@ def test_the_finish_position_is_the_models_body_position(model):
     body, _ = integrate.finish_point(model)
     fun = ca.Function("pos", [model.x], [model.body_positions_expr(model.x)[body]])
     want = np.array([float(fun(x[:, k])) for k in range(x.shape[1])])
+    assert loop.finish_row is not None  # linear: a NumPy product
     np.testing.assert_allclose(loop.finish_position(x), want, rtol=1e-15, atol=1e-12)
+    assert loop.finish_position(x[:, 2]) == pytest.approx(want[2], rel=1e-15)
     assert np.ptp(want) > 0.1  # the state does move the body
+    loop.finish_row = None  # the CasADi function, where the chainage would not be linear
+    np.testing.assert_allclose(loop.finish_position(x), want, rtol=1e-15, atol=1e-12)
+    assert loop.finish_position(x[:, 2]) == pytest.approx(want[2], rel=1e-15)
 
 
 def test_call_along_builds_each_map_once():

@@ -223,7 +223,8 @@ class _Loop:
     opts: dict
     control: ca.Function  # (x, t in the chunk, p with the law's symbols and t0) -> voltage, brake
     along: ca.Function  # (x, t, the law's symbols) -> voltage, brake
-    finish_row: np.ndarray  # the finish body's chainage is finish_row @ x + finish_offset
+    finish_fun: ca.Function  # the finish body's chainage
+    finish_row: np.ndarray | None  # ... is finish_row @ x + finish_offset, where it is linear
     finish_offset: float
     integrators: dict[int, ca.Function] = field(default_factory=dict)
 
@@ -236,7 +237,11 @@ class _Loop:
 
     def finish_position(self, x: np.ndarray) -> np.ndarray:
         """The finish body's chainage at each column of ``x`` (a state, or states)."""
-        return self.finish_row @ x + self.finish_offset
+        if self.finish_row is not None:
+            return self.finish_row @ x + self.finish_offset
+        if x.ndim == 1:
+            return call(self.finish_fun, [x])[0][0, 0]
+        return call_along(self.finish_fun, [x])[0]
 
 
 # The objects a run builds from its model and settings only, by model (weakly: they go
@@ -274,15 +279,16 @@ def _build_loop(model: TrainModel, law: Law, ode_fn: ca.Function, settings: Inte
     # A body's chainage is linear in the state (the reference body's plus lengths and
     # deflections, docs/model.md), so the finish check needs no CasADi call per sample.
     position = model.body_positions_expr(model.x)[body]
-    if not ca.is_linear(position, model.x) or ca.depends_on(position, model.p):
-        raise AssertionError("a body's chainage must be linear in the state and free of parameters")
-    row = np.array(ca.evalf(ca.jacobian(position, model.x))).ravel()
-    offset = float(ca.evalf(ca.substitute(position, model.x, ca.DM.zeros(model.nx))))
+    row, offset = None, 0.0
+    if ca.is_linear(position, model.x) and not ca.depends_on(position, model.p):
+        row = np.array(ca.evalf(ca.jacobian(position, model.x))).ravel()
+        offset = float(ca.evalf(ca.substitute(position, model.x, ca.DM.zeros(model.nx))))
     return _Loop(
         dae=dae,
         opts=_cvodes_options(model, settings),
         control=control,
         along=ca.Function("u", [model.x, t, extra], [voltage, brake]),
+        finish_fun=ca.Function("finish_pos", [model.x], [position]),
         finish_row=row,
         finish_offset=offset,
     )
