@@ -95,3 +95,146 @@ def test_the_test_route_is_integrated_as_compiled_code(model, monkeypatch):
         integrate._ode_function(model, integrate.resolved(IntegratorSettings(), model))
         is model.ode_for_cvodes
     )
+
+
+def _counting_steps(monkeypatch) -> list[int]:
+    """CVODES's steps of every integrator call from now on."""
+    steps: list[int] = []
+
+    def counting(integ, x0, p):
+        stats: dict = {}
+        xf = call(integ, {integ.index_in("x0"): x0, integ.index_in("p"): p}, stats)
+        steps.append(int(stats["nsteps"]))
+        return xf[integ.index_out("xf")]
+
+    monkeypatch.setattr(integrate, "_integrate", counting)
+    return steps
+
+
+def _fresh(model, **kwargs):
+    """A feedback run with nothing of the model's cache of loops and integrators."""
+    integrate._CACHE.pop(model, None)
+    return integrate.simulate_feedback(model, **kwargs)
+
+
+def test_a_cached_loop_gives_what_a_fresh_one_gives_for_another_gain_and_mass(model):
+    # the integrators are kept per model and law; the gain and the parameter vector are
+    # parameters of the DAE, so a run with other values through the kept integrators must
+    # be the run a fresh build gives, to the bit
+    from rail_ocp.simulate.integrate import FeedbackSettings
+
+    p = model.parameter_vector()
+    p[model.parameter_names.index("loco.carbody mass [kg]")] *= 1.1
+    fb = FeedbackSettings(gain_V_per_mps=300.0)
+    integrate.simulate_feedback(model)  # the loop of this law is in the cache now
+    kept = integrate.simulate_feedback(model, fb, p=p)
+    assert len(integrate._CACHE[model]) >= 2  # the loop and the reference, not rebuilt
+    fresh = _fresh(model, feedback=fb, p=p)
+    np.testing.assert_array_equal(kept.states, fresh.states)
+    np.testing.assert_array_equal(kept.voltage_V, fresh.voltage_V)
+    assert kept.journey_time_s == fresh.journey_time_s
+    default = integrate.simulate_feedback(model)
+    # and the other gain and mass did change the run (the cache did not hand back the first)
+    assert abs(default.journey_time_s - kept.journey_time_s) > 1e-3
+
+
+def test_the_last_chunk_stops_soon_after_the_finish_and_changes_nothing_before_it(model, monkeypatch):
+    steps = _counting_steps(monkeypatch)
+    cut = _fresh(model)
+    cut_steps = list(steps)
+    steps.clear()
+    monkeypatch.setattr(integrate, "_chunk_to_finish", lambda n_plan, *_: n_plan)
+    whole = _fresh(model)
+    assert len(cut_steps) == len(steps) == 5  # the same chunks, the last one shorter
+    assert cut_steps[:-1] == steps[:-1]
+    assert cut_steps[-1] < 0.5 * steps[-1]  # 20 s of output after a finish 0.37 s into it
+    np.testing.assert_array_equal(cut.time_s, whole.time_s)
+    np.testing.assert_array_equal(cut.states, whole.states)
+    assert cut.journey_time_s == whole.journey_time_s
+
+
+def test_chunk_to_finish_halves_while_the_finish_stays_inside():
+    # 0.17 m at 0.45 m/s: 2 * 0.378 s + 1 s = 1.76 s, 176 intervals of 0.01 s
+    assert integrate._chunk_to_finish(2000, 0.17, 0.45, 0.01) == 250
+    assert integrate._chunk_to_finish(2000, 0.5, 0.45, 0.01) == 500  # 3.22 s: more than 250
+    assert integrate._chunk_to_finish(2000, 100.0, 0.45, 0.01) == 2000  # not in this chunk
+    assert integrate._chunk_to_finish(2000, 0.17, 0.0, 0.01) == 2000  # standing: no guess
+    assert integrate._chunk_to_finish(1937, 0.0, 1.0, 0.01) == 1937  # odd: never cut
+
+
+def test_the_finish_position_is_the_models_body_position(model):
+    rng = np.random.default_rng(3)
+    x = model.initial_state()[:, None] + rng.normal(scale=0.1, size=(model.nx, 7))
+    loop = integrate._build_loop(
+        model, (ca.SX(0), None, ca.SX.sym("V"), ca.SX.sym("t")), model.ode_with_brake,
+        integrate.resolved(IntegratorSettings(), model),
+    )  # fmt: skip
+    body, _ = integrate.finish_point(model)
+    fun = ca.Function("pos", [model.x], [model.body_positions_expr(model.x)[body]])
+    want = np.array([float(fun(x[:, k])) for k in range(x.shape[1])])
+    assert loop.finish_row is not None  # linear: a NumPy product
+    np.testing.assert_allclose(loop.finish_position(x), want, rtol=1e-15, atol=1e-12)
+    assert loop.finish_position(x[:, 2]) == pytest.approx(want[2], rel=1e-15)
+    assert np.ptp(want) > 0.1  # the state does move the body
+    loop.finish_row = None  # the CasADi function, where the chainage would not be linear
+    np.testing.assert_allclose(loop.finish_position(x), want, rtol=1e-15, atol=1e-12)
+    assert loop.finish_position(x[:, 2]) == pytest.approx(want[2], rel=1e-15)
+
+
+def test_call_along_builds_each_map_once():
+    fun = _fun()
+    x, p = np.ones((3, 5)), np.array([1.0, 2.0])
+    call_along(fun, [x], [p])
+    mapped = numeric._MAPPED[fun][5]
+    again = call_along(fun, [2 * x], [p])  # through the kept map, on other values
+    assert numeric._MAPPED[fun][5] is mapped
+    want = fun.map(5)(2 * x, np.repeat(p[:, None], 5, axis=1))
+    np.testing.assert_array_equal(again[0], np.array(want[0]))
+
+
+def test_outputs_come_from_the_compiled_library_and_are_its_interpreted_values(feedback_sol, model):
+    # the outputs are compiled into the model's library; a run loads it, and a Solution's
+    # outputs are then evaluated by the compiled code, to the same values
+    compiled = model.ode_for_cvodes_compiled
+    assert compiled.loaded is not None  # the fixture's run loaded the library
+    fast = compiled.extra("outputs")
+    assert fast is not None and fast.class_name() == "External"
+    n = feedback_sol.time_s.size
+    along = [feedback_sol.states, feedback_sol.voltage_V.reshape(1, -1), np.zeros((1, n))]
+    got = call_along(fast, along, [feedback_sol.p])
+    want = call_along(model.outputs, along, [feedback_sol.p])
+    for name, g, w in zip(model.output_names, got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(w).max()), err_msg=name)
+    assert np.ptp(feedback_sol.outputs["power_W"]) > 0.1  # a run that draws power, not zeros
+
+
+def test_a_background_build_compiles_the_extra_functions_too(tmp_path, monkeypatch):
+    import time
+
+    from rail_ocp.model import compiled as comp
+
+    if comp.compiler() is None:
+        pytest.skip("no C compiler")
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("RAIL_OCP_CACHE_DIR", str(cache))
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    fun = ca.Function("tiny_main", [x, u], [ca.vertcat(x[1], -x[0] * u)])
+    extra = ca.Function("tiny_extra", [x, u], [ca.sin(x[0]) * u + x[1] ** 3])
+    check = [np.array([0.3, -1.2]), np.array(0.7)]
+    assert comp.Compiled(fun, check, extra=[extra]).get(background=True) is None  # building
+    deadline = time.monotonic() + 120
+    while True:
+        again = comp.Compiled(fun, check, extra=[extra])
+        if again.get(background=True) is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    got = again.extra("tiny_extra")
+    assert got is not None and got.class_name() == "External"
+    point = [np.array([1.1, 0.4]), np.array(-2.0)]
+    assert float(got(*point)) == pytest.approx(float(extra(*point)), rel=1e-14)
+    assert float(got(*point)) == pytest.approx(np.sin(1.1) * -2.0 + 0.4**3, rel=1e-14)
+    for _ in range(50):  # the build removes its serialized functions and its lock as it ends
+        if not list(cache.glob(".*.casadi")) and not list(cache.glob("*.lock")):
+            break
+        time.sleep(0.1)
+    assert not list(cache.glob(".*.casadi"))
