@@ -737,6 +737,7 @@ def _eco_journey(
     wagons: int | None,
     load: str | None,
     fidelity: str,
+    adhesion: str,
     settings: Any,
     min_dwell_s: float,
     out: Path,
@@ -758,7 +759,7 @@ def _eco_journey(
             consist,
             timetable,
             settings,
-            ModelOptions(yaw=fidelity == "multibody"),
+            ModelOptions(yaw=fidelity == "multibody", adhesion=adhesion),
             min_dwell_s,
             IntegratorSettings(dt_s=dt),
         )
@@ -796,6 +797,16 @@ def eco(
             hi=10000,
         ),
     ] = None,
+    max_coupler_force: Annotated[
+        float | None,
+        _checked(
+            "--max-coupler-force",
+            help="Coupler-force limit [N] (default: the train file's [coupler] max_force_N).",
+            lo=0,
+            hi=1e8,
+            above=True,
+        ),
+    ] = None,
     journey: JourneyOpt = None,
     min_dwell: DwellOpt = 0.0,
     out: OutOpt = RUN_OUT,
@@ -809,13 +820,14 @@ def eco(
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
-    settings = EcoSettings() if interval is None else EcoSettings(interval_m=interval)
+    given = {"interval_m": interval, "max_coupler_force_N": max_coupler_force}
+    settings = EcoSettings(**{k: v for k, v in given.items() if v is not None})
     if journey is not None:
         if trip_time is not None or time_reserve is not None or minimum_time:
             raise SettingsError(
                 "--journey sets the times: give no --trip-time, --time-reserve or --minimum-time"
             )
-        _eco_journey(journey, train, wagons, load, fidelity, settings, min_dwell, out, dt, quiet)
+        _eco_journey(journey, train, wagons, load, fidelity, adhesion, settings, min_dwell, out, dt, quiet)
         return
     if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
         raise SettingsError("give exactly one of --trip-time, --time-reserve, --minimum-time or --journey")
@@ -844,6 +856,15 @@ def eco(
             f"solve {s['solve_time_s']:.2f} s; round trip: arrival {rt['arrival_time_difference']:+.2%}, "
             f"energy {rt['energy_difference']:+.2%}"
         )
+        if s.get("max_coupler_force_N") is not None:
+            limit_N = s["limits"]["max_coupler_force_N"]
+            text = f"peak coupler force {s['max_coupler_force_N'] / 1e3:.1f} kN"
+            if limit_N is not None:
+                text += f" (limit {limit_N / 1e3:.0f} kN, {s['limits']['max_coupler_force_source']})"
+            cost = s.get("coupler_limit", {})
+            if cost.get("binds"):
+                text += f"; the limit binds and costs {cost['energy_rise_kWh']:.2f} kWh ({cost['energy_rise']:+.2%})"
+            console.print(text)
 
 
 @app.command()

@@ -30,7 +30,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Any, Literal
 
 import casadi as ca
@@ -40,6 +40,7 @@ from pydantic import Field
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.limits import adhesion_limit, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.timetable import PassingPoint
@@ -110,6 +111,13 @@ class EcoSettings:
     limit_width_m
         Width of the smoothed steps of the speed limit (each completed before a lower limit
         begins, begun after the train has passed a higher one's start).
+    max_coupler_force_N
+        The coupler-force limit (``--max-coupler-force``); ``None``: the train file's
+        ``[coupler] max_force_N``, if it has one (:func:`rail_ocp.ocp.limits.train_limits`).
+        The adhesion limit is the model's (``ModelOptions.adhesion``).
+    couplers_limited
+        Whether a coupler limit applies at all (``False``: the run a binding limit is
+        compared with).
     ipopt
         Ipopt's settings.
     """
@@ -123,6 +131,8 @@ class EcoSettings:
     controls: Literal["pointwise", "piecewise_constant"] = "pointwise"
     end_refinement: Annotated[int, Field(ge=0, le=10)] = 5
     limit_width_m: PositiveFloat = 20.0
+    max_coupler_force_N: PositiveFloat | None = None
+    couplers_limited: bool = True
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
@@ -193,6 +203,10 @@ def energy_terms(ocp: TrainOcp, smooth_W: float = SMOOTH_MIN_W) -> dict[str, ca.
 def _common(ocp: TrainOcp, settings: EcoSettings) -> None:
     """The constraints both problems share."""
     model, train = ocp.model, ocp.model.train
+    if settings.couplers_limited:
+        train_limits(ocp, settings.max_coupler_force_N)
+    elif model.adhesion_factor is not None:
+        adhesion_limit(ocp, model.adhesion_factor)
     route = model.route
     length = float(sum(v.length_m for v in train.vehicles))
     limit = speed_limit_expr(route.speed_limits_mps, length, ocp.front_m, settings.limit_width_m)
@@ -651,7 +665,15 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
             "power_W": net_W,
             "energy_kWh": energy_J / J_PER_KWH,
         }
+        | {
+            f"coupler_{name}_N": row
+            for name, row in zip(model.coupler_names, _coupler_rows(model, sol), strict=True)
+        }
     )
+
+
+def _coupler_rows(model: TrainModel, sol: Solution) -> np.ndarray:
+    return coupler_forces_N(model, sol) if model.coupler_names else np.zeros((0, len(sol.time_s)))
 
 
 def energy_balance(
@@ -928,7 +950,8 @@ def solve_eco(
         "energy_kWh": nlp_bal["net_kWh"],
         "trip_time_s": float(res.time_s[-1]),
         "regenerated_kWh": nlp_bal["regenerated_kWh"],
-        "max_coupler_force_N": None,
+        "max_coupler_force_N": peak_coupler_force_N(model, nlp),
+        "limits": applied_limits(model, settings),
         "ipopt_status": res.status,
         "ipopt_iterations": res.iterations,
         "nlp_intervals": tr.n_int,
@@ -938,6 +961,62 @@ def solve_eco(
         "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
+    limit_N = summary["limits"]["max_coupler_force_N"]
+    if not minimum_time and limit_N is not None and summary["max_coupler_force_N"] >= COUPLER_BINDS * limit_N:
+        free = solve_eco(
+            model,
+            replace(settings, couplers_limited=False),
+            trip_time_s=summary["trip_time_limit_s"],
+            output=output,
+            passing=passing,
+            earliest_arrival_s=earliest_arrival_s,
+        ).summary
+        summary["coupler_limit"] = {
+            "binds": True,
+            "energy_without_limit_kWh": free["energy_kWh"],
+            "max_coupler_force_without_limit_N": free["max_coupler_force_N"],
+            "energy_rise_kWh": summary["energy_kWh"] - free["energy_kWh"],
+            "energy_rise": summary["energy_kWh"] / free["energy_kWh"] - 1.0,
+        }
+        summary["wall_time_s"] = time.perf_counter() - t_start
+    elif limit_N is not None:
+        summary["coupler_limit"] = {"binds": False}
     frame = trajectory_table(model, rt, settings)
     frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     return EcoResult(nlp, rt, summary, frame)
+
+
+COUPLER_BINDS = 0.999
+"""A coupler limit binds where the optimum's peak coupler force reaches this share of it."""
+
+
+def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
+    """Every coupler's force (tension positive) at every sample of ``sol``
+    (couplers by rows, in the order of ``model.coupler_names``)."""
+    n = len(sol.time_s)
+    return np.array(model.coupler_forces.map(n)(sol.states[: model.nx], np.asarray(sol.p))).reshape(-1, n)
+
+
+def peak_coupler_force_N(model: TrainModel, sol: Solution) -> float | None:
+    """The largest coupler force in magnitude along ``sol`` (``None``: no couplers)."""
+    if not model.coupler_names:
+        return None
+    return float(np.abs(coupler_forces_N(model, sol)).max())
+
+
+def applied_limits(model: TrainModel, settings: EcoSettings) -> dict[str, Any]:
+    """The adhesion and coupler limits an eco run of ``model`` applies (for its summary)."""
+    train = model.train
+    coupler_N = None
+    if settings.couplers_limited and model.coupler_names:
+        coupler_N = settings.max_coupler_force_N or train.max_coupler_force_N
+    return {
+        "adhesion": model.options.adhesion if model.adhesion_factor is not None else None,
+        "adhesion_factor": model.adhesion_factor,
+        "max_coupler_force_N": coupler_N,
+        "max_coupler_force_source": None
+        if coupler_N is None
+        else (
+            "--max-coupler-force" if settings.max_coupler_force_N else f"{train.name}: [coupler] max_force_N"
+        ),
+    }
