@@ -40,6 +40,7 @@ from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.transcription import NlpResult, transcribe
+from rail_ocp.ocp.warm_start import quasi_static
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
 from rail_ocp.simulate.integrate import IntegratorSettings, finish_point, simulate_voltage_history
 
@@ -202,9 +203,11 @@ def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: floa
 # ---------------------------------------------------------------------- warm start
 @dataclass(frozen=True)
 class PointTrain:
-    """The constants of a train of one body and one motor, in its steady state: the
-    back-emf per speed and the force per ampere (Eqs. 4-7), the armature resistance, the
-    Davis coefficients (Eqs. 8-9) and the regularisation speed of their constant term."""
+    """The constants of a train as one body, in its steady state: the back-emf per speed
+    of a motor and the train's force per ampere of every motor's current (Eqs. 4-7; its
+    motors are alike, carry the same current and all drive at the train's speed), a
+    motor's armature resistance, the Davis coefficients of every vehicle together (Eqs.
+    8-9) and the regularisation speed of their constant term."""
 
     emf_V_per_mps: float
     force_N_per_A: float
@@ -214,17 +217,26 @@ class PointTrain:
 
     @classmethod
     def of(cls, model: TrainModel) -> PointTrain:
-        """The constants of ``model``'s train (one motor, a current limit)."""
+        """The constants of ``model``'s train (alike motors, a current limit)."""
         train = model.train
-        if len(train.motors) != 1 or train.current_max_A is None:
-            raise SettingsError("the flat-out run needs a train with one motor and a current limit")
-        motor = train.motors[0]
-        radius_m = 0.5 * motor.wheel_diameter_m
+        if not train.motors or train.current_max_A is None:
+            raise SettingsError("the flat-out run needs a train with motors and a current limit")
+
+        def constants(motor: Any) -> tuple[float, float, float]:
+            radius_m = 0.5 * motor.wheel_diameter_m
+            emf = motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m
+            force = 2.0 * motor.torque_Nm_per_A * motor.count * len(motor.wheelsets) / radius_m
+            return emf, force, motor.resistance_ohm
+
+        each = [constants(m) for m in train.motors]
+        if not np.allclose(each, each[0], rtol=1e-9, atol=0.0):
+            raise SettingsError("the flat-out run needs a train whose motors are alike")
+        emf_V_per_mps, force_N_per_A, resistance_ohm = each[0]
         veh = train.vehicles
         return cls(
-            emf_V_per_mps=motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m,
-            force_N_per_A=2.0 * motor.torque_Nm_per_A * motor.count / radius_m,
-            resistance_ohm=motor.resistance_ohm,
+            emf_V_per_mps=emf_V_per_mps,
+            force_N_per_A=force_N_per_A * len(each),
+            resistance_ohm=resistance_ohm,
             davis=(
                 sum(v.davis_a_N for v in veh),
                 sum(v.davis_b_Ns_per_m for v in veh),
@@ -503,10 +515,10 @@ def solve_eco(
     flat = flat_out_run(model, settings.limit_width_m)
     summary: dict[str, Any] = {"flat_out_time_s": float(flat.time_s[-1])}
     build_s = solve_s = 0.0
-    warm = flat
+    warm = quasi_static(model, flat)
     if minimum_time or time_reserve is not None:
         t_guess = float(flat.time_s[-1])
-        tr, res = _solve(minimum_time_problem(model, settings, t_guess), flat, t_guess, settings)
+        tr, res = _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
         build_s, solve_s = tr.build_time_s, tr.solve_time_s
         summary["minimum_time_s"] = float(res.time_s[-1])
         summary["minimum_time_ipopt_iterations"] = res.iterations
