@@ -134,3 +134,64 @@ def test_the_fidelities_need_the_same_energy(by_fidelity, fidelity):
     the same energy to 0.5 %."""
     point = by_fidelity["point"].summary["energy_kWh"]
     assert by_fidelity[fidelity].summary["energy_kWh"] == pytest.approx(point, rel=5e-3)
+
+
+def _hilly_model(wagons: int) -> TrainModel:
+    """The class 232 with loaded wagons at vehicle fidelity on 2.4 km: level, a 0.5 %
+    climb, level; 20 m/s, a 15 m/s restriction, 22 m/s."""
+    route = parse_route(
+        {
+            "route": {"name": "hilly"},
+            "sections": [{"length_m": 960.0}, {"length_m": 720.0, "gradient": 0.005}, {"length_m": 720.0}],
+            "speed_limits": [
+                {"position_m": 0.0, "speed_mps": 20.0},
+                {"position_m": 1200.0, "speed_mps": 15.0},
+                {"position_m": 1680.0, "speed_mps": 22.0},
+            ],
+            "start": {"rear_position_m": 100.0},
+            "finish": {"body": "front"},
+        }
+    )
+    train = load_consist("class232_freight", wagons=wagons, load="loaded", fidelity="vehicle")
+    return TrainModel(train, route, ModelOptions(yaw=False))
+
+
+@pytest.fixture(scope="module")
+def windowed():
+    """The hilly line with one wagon: the single NLP and three windows of 800 m."""
+    from rail_ocp.ocp.eco_windows import point_model, solve_eco_windows
+
+    model = _hilly_model(wagons=1)
+    settings = eco.EcoSettings(interval_s=1.0)
+    trip_s = 1.15 * float(eco.flat_out_run(point_model(model), 20.0).time_s[-1])
+    single = eco.solve_eco(model, settings, trip_time_s=trip_s).summary
+    return model, trip_s, single, solve_eco_windows(model, settings, trip_s, window_m=800.0)
+
+
+def test_the_windows_keep_the_timetable(windowed):
+    """The windows join into one run from the start to the finish, at rest, within the
+    trip time, every window solved."""
+    model, trip_s, _, windows = windowed
+    s = windows.summary
+    assert len(s["windows"]) == 3
+    assert s["ipopt_status"] == "Solve_Succeeded"
+    assert s["trip_time_s"] <= trip_s * (1 + 1e-8)
+    front = windows.nlp.positions_m[model.train.front_index]
+    assert front[-1] == pytest.approx(2400.0, abs=1e-3)
+    assert windows.nlp.speed_mps[-1] <= eco.STOP_SPEED_MPS + 1e-6
+    assert np.all(np.diff(windows.nlp.time_s) > 0)
+    assert np.all(np.diff(front) > -1e-6)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="in time mode the eco NLP has local optima that depend on the warm start: the "
+    "windows give 10.923 kWh against the single NLP's 10.889 (+0.31 %); a window whose "
+    "horizon is the whole line, i.e. the single problem from the point solution, +5 %",
+)
+def test_the_windows_give_the_single_nlps_energy(windowed):
+    """Issue #17: the decomposition (point-mass boundary times and speeds, each window's
+    NLP looking one window ahead) gives the energy of the one NLP over the whole line to
+    0.2 %."""
+    _, _, single, windows = windowed
+    assert windows.summary["energy_kWh"] == pytest.approx(single["energy_kWh"], rel=2e-3)

@@ -189,12 +189,22 @@ def solve_eco_windows(
     build_s = solve_s = 0.0
     energy_kWh = 0.0
     n_win = len(cuts) - 1
+    tail: Solution | None = None
     for k in range(n_win):
         reach = min(k + 1 + lookahead, n_win)
         duration_s = float(times_s[reach] - now_s)
         end_speed = (0.0, eco.STOP_SPEED_MPS) if reach == n_win else (float(speeds_mps[reach]),) * 2
         ocp = _window_problem(model, settings, state, float(cuts[reach]), duration_s, end_speed, scale_J)
-        warm = _expanded(model, point.nlp, now_s, float(times_s[reach]))
+        if tail is None:
+            warm = _expanded(model, point.nlp, now_s, float(times_s[reach]))
+        else:  # the previous window's run beyond its cut, then the point solution's
+            prev_reach = min(k + lookahead, n_win)
+            ahead = []
+            if reach > prev_reach:
+                ahead = [_expanded(model, point.nlp, float(times_s[prev_reach]), float(times_s[reach]))]
+            warm = _joined(
+                model, [tail] + [_cut(a, len(a.time_s) - 1, float(tail.time_s[-1])) for a in ahead]
+            )
         tr, res = eco._solve(ocp, warm, duration_s, settings)
         sol = eco._nlp_solution(model, tr, res)
         weights_s = eco._quadrature_weights_s(tr, res, tr.problem)
@@ -223,6 +233,7 @@ def solve_eco_windows(
         )
         log.info("window %d/%d: %.3f kWh, %s", k + 1, n_win, e_kWh, res.status)
         pieces.append(_cut(sol, col, now_s))
+        tail = _cut(_from(sol, col), len(sol.time_s) - 1 - col, 0.0)
         state = res.states[: model.nx, col]
         now_s += float(res.time_s[node])
     nlp = _joined(model, pieces)
@@ -247,6 +258,22 @@ def solve_eco_windows(
         "wall_time_s": time.perf_counter() - t_start,
     }
     return WindowedEco(nlp, point, summary)
+
+
+def _from(sol: Solution, col: int) -> Solution:
+    """``sol`` from column ``col`` on, on a clock from 0 there."""
+    return Solution(
+        sol.model,
+        sol.method,
+        sol.time_s[col:] - sol.time_s[col],
+        sol.states[:, col:],
+        sol.voltage_V[col:],
+        sol.p,
+        None,
+        None,
+        {},
+        None if sol.brake_N is None else sol.brake_N[col:],
+    )
 
 
 def _cut(sol: Solution, col: int, offset_s: float) -> Solution:
