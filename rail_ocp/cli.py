@@ -728,8 +728,14 @@ def eco(
     fidelity: FidelityOpt = "point",
     adhesion: AdhesionOpt = "dry",
     interval: Annotated[
-        float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
-    ] = 0.5,
+        float | None,
+        _checked(
+            "--interval",
+            help="Collocation interval along the track [m] (default 200 m, at most 1/60 of the run).",
+            lo=1,
+            hi=10000,
+        ),
+    ] = None,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -747,7 +753,7 @@ def eco(
         model = _model(route, train, wagons, load, fidelity, adhesion)
         result = solve_eco(
             model,
-            EcoSettings(interval_s=interval),
+            EcoSettings() if interval is None else EcoSettings(interval_m=interval),
             trip_time_s=trip_time,
             time_reserve=None if time_reserve is None else time_reserve / 100.0,
             minimum_time=minimum_time,
