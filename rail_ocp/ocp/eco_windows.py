@@ -33,6 +33,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp import eco
+from rail_ocp.ocp.limits import train_limits
 from rail_ocp.ocp.warm_start import quasi_static
 from rail_ocp.scenario.consist import reduce_fidelity
 from rail_ocp.simulate.integrate import finish_point
@@ -132,10 +133,16 @@ def _window_problem(
     duration_s: float,
     end_speed_mps: tuple[float, float],
     scale_J: float,
+    limits: bool,
+    max_coupler_force_N: float | None,
 ) -> Any:
     """The eco problem of one window: least net energy from ``start`` until the front
-    reaches ``end_m``, within ``duration_s``, at a speed within ``end_speed_mps``."""
+    reaches ``end_m``, within ``duration_s``, at a speed within ``end_speed_mps``; with
+    ``limits``, the train's adhesion and coupler-force limits
+    (:func:`rail_ocp.ocp.limits.train_limits`)."""
     ocp = eco.eco_problem(model, duration_s, settings, scale_J)
+    if limits:
+        train_limits(ocp, max_coupler_force_N)
     ocp.events.clear()
     ocp.start_at(start)
     body, _ = finish_point(model)
@@ -149,6 +156,8 @@ def solve_eco_windows(
     trip_time_s: float,
     window_m: float = 2000.0,
     lookahead: int = 1,
+    limits: bool = False,
+    max_coupler_force_N: float | None = None,
 ) -> WindowedEco:
     """The energy-optimal run of a train of many bodies, window by window.
 
@@ -170,6 +179,11 @@ def solve_eco_windows(
         Nominal length of a window along the track (m).
     lookahead
         Windows each NLP looks ahead (0: each window ends at the point solution's speed).
+    limits, max_coupler_force_N
+        Apply the train's adhesion and coupler-force limits in every window (the coupler
+        limit ``max_coupler_force_N``, else the train file's); the point solution has no
+        couplers, so a binding coupler limit makes the windows meet its times with more
+        energy, or not at all.
     """
     body, finish_m = finish_point(model)
     if body != model.train.front_index:
@@ -194,7 +208,17 @@ def solve_eco_windows(
         reach = min(k + 1 + lookahead, n_win)
         duration_s = float(times_s[reach] - now_s)
         end_speed = (0.0, eco.STOP_SPEED_MPS) if reach == n_win else (float(speeds_mps[reach]),) * 2
-        ocp = _window_problem(model, settings, state, float(cuts[reach]), duration_s, end_speed, scale_J)
+        ocp = _window_problem(
+            model,
+            settings,
+            state,
+            float(cuts[reach]),
+            duration_s,
+            end_speed,
+            scale_J,
+            limits,
+            max_coupler_force_N,
+        )
         if tail is None:
             warm = _expanded(model, point.nlp, now_s, float(times_s[reach]))
         else:  # the previous window's run beyond its cut, then the point solution's
