@@ -16,7 +16,8 @@ What is measured
   windows), wall time, and build and solve time summed over the windows;
 * wagons: 1, 10 and 40 loaded wagons on the base line, the same;
 * ``--stgallen``: 40 loaded wagons on CH_StGallen_Wil with the adhesion and coupler-force
-  limits, at 10 % over the point train's flat-out run (the issue's 60 s target), once.
+  limits, at 10 % over the point train's minimum running time (the issue's 60 s target),
+  once.
 
 "Linear" is read off ``seconds_per_km`` (flat across the lengths) and
 ``seconds_per_state`` (flat across the wagons: a vehicle-fidelity train has
@@ -74,7 +75,9 @@ def _case(route, wagons: int, window_m: float, reserve: float, limits: bool) -> 
     train = load_consist("class232_freight", wagons=wagons, load="loaded", fidelity="vehicle")
     model = TrainModel(train, route, ModelOptions(yaw=False))
     settings = eco.EcoSettings()
-    trip_s = (1.0 + reserve) * float(eco.flat_out_run(point_model(model), settings.limit_width_m).time_s[-1])
+    # the reserve over the point train's minimum running time (the flat-out run is level)
+    minimum = eco.solve_eco(point_model(model), settings, minimum_time=True).summary["minimum_time_s"]
+    trip_s = (1.0 + reserve) * float(minimum)
     w = solve_eco_windows(model, settings, trip_s, window_m=window_m, limits=limits)
     wall = time.perf_counter() - t0
     s = w.summary
@@ -94,6 +97,7 @@ def _case(route, wagons: int, window_m: float, reserve: float, limits: bool) -> 
         "point_wall_time_s": s["point_wall_time_s"],
         "build_time_s": s["build_time_s"],
         "solve_time_s": s["solve_time_s"],
+        "minimum_time_s": float(minimum),
         "wall_time_s": wall,
         "seconds_per_km": wall / km,
         "seconds_per_state": wall / model.nx,
@@ -125,9 +129,9 @@ def main() -> None:
         out[key].append(row)
         (args.out / "eco_growth.json").write_text(json.dumps(out, indent=2) + "\n")
 
-    for rep in (int(x) for x in args.lengths.split(",")):
+    for rep in (int(x) for x in args.lengths.split(",") if x):
         record("length", _case(_line(base_m, rep), 1, args.window, 0.15, False))
-    for n in (int(x) for x in args.wagons.split(",")):
+    for n in (int(x) for x in args.wagons.split(",") if x):
         record("wagons", _case(_line(base_m, 1), n, args.window, 0.15, False))
     if args.stgallen:
         from rail_ocp.scenario import load_route
