@@ -995,6 +995,9 @@ def solve_eco(
         summary["coupler_limit"] = {"binds": False}
     frame = trajectory_table(model, rt, settings)
     frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
+    # between its collocation points the NLP does not see the couplers oscillate (about
+    # 1.5 Hz for the class 232's wagons, against intervals of seconds): the replay's peak
+    summary["roundtrip"]["max_coupler_force_N"] = peak_coupler_force_N(model, rt)
     return EcoResult(nlp, rt, summary, frame)
 
 
