@@ -710,6 +710,16 @@ def eco(
     interval: Annotated[
         float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
     ] = 0.5,
+    pareto: Annotated[
+        str | None,
+        typer.Option(
+            "--pareto",
+            help=_h(
+                "Time reserves in percent, e.g. 0,5,10,20: the energy-optimal run at each over the "
+                "minimum running time (solved once); writes pareto.csv and pareto.png."
+            ),
+        ),
+    ] = None,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -721,8 +731,15 @@ def eco(
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
-    if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
-        raise SettingsError("give exactly one of --trip-time, --time-reserve or --minimum-time")
+    if sum((trip_time is not None, time_reserve is not None, minimum_time, pareto is not None)) != 1:
+        raise SettingsError("give exactly one of --trip-time, --time-reserve, --minimum-time or --pareto")
+    if pareto is not None:
+        from rail_ocp.reports.eco_table import parse_reserves
+
+        reserves = parse_reserves(pareto)
+        model_args = (route, train, wagons, load, fidelity)
+        _eco_pareto(model_args, EcoSettings(interval_s=interval), reserves, out, dt, plot, quiet)
+        return
     with _results(out, "eco_summary.json", quiet) as rs:
         model = _model(route, train, wagons, load, fidelity)
         result = solve_eco(
@@ -735,9 +752,9 @@ def eco(
         )
         write_csv(result.frame, rs.path("eco.csv"))
         if plot:
-            from rail_ocp.reports.plots import plot_solution
+            from rail_ocp.reports.eco_plots import plot_eco
 
-            plot_solution(result.roundtrip, rs.staging, "eco")
+            plot_eco(result.frame, rs.staging, "eco", f"{model.route.name} / {model.train.name}")
         rs.summary = result.summary
     if not quiet:
         s = result.summary
@@ -748,6 +765,116 @@ def eco(
             f"solve {s['solve_time_s']:.2f} s; round trip: arrival {rt['arrival_time_difference']:+.2%}, "
             f"energy {rt['energy_difference']:+.2%}"
         )
+
+
+def _eco_pareto(
+    model_args: tuple[Any, ...], settings: Any, reserves: tuple[float, ...], out: Path, dt: float | None,
+    plot: bool, quiet: bool,
+) -> None:  # fmt: skip
+    """``railocp eco --pareto``: the front's table, figure and runs as one result set; exit
+    code 1 naming the reserves that failed (after writing the others)."""
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.reports.eco_plots import plot_eco, plot_pareto
+    from rail_ocp.reports.eco_table import pareto_front
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    with _results(out, "eco_summary.json", quiet) as rs:
+        model = _model(*model_args)
+        front = pareto_front(model, settings, reserves, output=IntegratorSettings(dt_s=dt))
+        title = f"{model.route.name} / {model.train.name}"
+        write_csv(front.table, rs.path("pareto.csv"))
+        plot_pareto(front.table, rs.path("pareto.png"), title)
+        for reserve, run in front.runs.items():
+            name = f"eco_reserve_{reserve:g}"
+            write_csv(run.frame, rs.path(f"{name}.csv"))
+            if plot:
+                plot_eco(run.frame, rs.staging, name, f"{title}, reserve {reserve:g} %")
+        rs.summary = {
+            "route": model.route.name,
+            "train": model.train.name,
+            "minimum_time_s": front.minimum.summary["minimum_time_s"],
+            "minimum_time": front.minimum.summary,
+            "pareto": front.table.to_dict("records"),
+            "failed_reserves_percent": front.failed,
+        }
+    if not quiet:
+        table = Table(title=escape(f"Pareto front: {title}"))
+        for col in ("reserve", "trip time [s]", "energy [kWh]", "regenerated [kWh]", "iterations", "status"):
+            table.add_column(escape(col), justify="right")
+        for r in front.table.itertuples(index=False):
+            ok = r.status == "ok"
+            cells = [f"{r.trip_time_s:.1f}", f"{r.energy_kWh:.2f}", f"{r.regenerated_kWh:.2f}",
+                     f"{r.ipopt_iterations}"] if ok else ["-"] * 4  # fmt: skip
+            table.add_row(f"{r.reserve_percent:g} %", *cells, "ok" if ok else escape(r.message))
+        console.print(table)
+    if front.failed:
+        raise SettingsError(
+            "the Pareto front is incomplete: time reserve(s) "
+            + ", ".join(f"{r:g} %" for r in front.failed)
+            + " failed (see pareto.csv)"
+        )
+
+
+@app.command("eco-table")
+@_fail_cleanly
+def eco_table(
+    out: OutOpt = Path("results/eco"),
+    reserves: Annotated[
+        str, typer.Option("--reserves", help=_h("Time reserves in percent over the minimum running time."))
+    ] = "5,10,20",
+    tracks: Annotated[
+        str | None,
+        typer.Option("--tracks", help=_h("Routes, comma-separated (default: every TTOBench track).")),
+    ] = None,
+    trains: Annotated[
+        str | None,
+        typer.Option(
+            "--trains",
+            help=_h(
+                "Trains, comma-separated, NAME or NAME:WAGONS (default: the four TTOBench trains "
+                "and class232_freight:20, loaded)."
+            ),
+        ),
+    ] = None,
+    interval: Annotated[
+        float | None,
+        _checked("--interval", help="Collocation interval [s] (default: eco's).", lo=0.01, hi=600),
+    ] = None,
+    workers: Annotated[
+        int, _checked("--workers", help="Track-train pairs solved at once, each in a process.", lo=1, hi=256)
+    ] = 1,
+    quiet: QuietOpt = False,
+) -> None:
+    """The TTOBench reference table: every track with each train that can run it, at each reserve."""
+    from rail_ocp.ocp.eco import EcoSettings
+    from rail_ocp.reports.eco_table import parse_reserves, parse_trains, reference_table, write_reference
+
+    _setup_logging(quiet)
+    chosen = parse_reserves(reserves, "--reserves")
+    track_list = None if tracks is None else [t.strip() for t in tracks.split(",") if t.strip()]
+    train_list = None if trains is None else parse_trains(trains)
+    settings = EcoSettings() if interval is None else EcoSettings(interval_s=interval)
+    with _results(out, "ttobench_reference.json", quiet) as rs:
+        table = reference_table(track_list, train_list, chosen, settings, workers)
+        given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers}
+        command = f"railocp eco-table --out {out} --reserves {reserves}" + "".join(
+            f" {k} {v}" for k, v in given.items() if v is not None
+        )
+        write_reference(table, rs.staging, command)
+        frame = table.frame
+        rs.summary = {
+            "machine": table.machine,
+            "reserves_percent": list(table.reserves_percent),
+            "wall_time_s": table.wall_time_s,
+            "started_utc": table.started_utc,
+            "runs": int((frame["status"] != "excluded").sum()),
+            "failed": int((frame["status"] == "failed").sum()),
+            "excluded_pairs": int((frame["status"] == "excluded").sum()),
+        }
+    if not quiet:
+        s = rs.summary
+        console.print(f"{s['runs']} runs ({s['failed']} failed), {s['excluded_pairs']} pairs excluded, "
+                      f"in {s['wall_time_s']:.0f} s")  # fmt: skip
 
 
 @app.command()
