@@ -14,7 +14,7 @@ from rail_ocp.cli import app
 from rail_ocp.errors import SettingsError
 from rail_ocp.ocp.settings import InverseError
 from rail_ocp.reports import eco_table
-from rail_ocp.reports.eco_plots import RegimeThresholds, classify_regimes
+from rail_ocp.reports.eco_plots import RegimeThresholds, classify_regimes, plot_eco
 from rail_ocp.reports.eco_table import REFERENCE_COLUMNS, TrainChoice, can_run, parse_reserves
 from rail_ocp.scenario import load_route
 
@@ -189,7 +189,7 @@ def test_pareto_records_a_failed_reserve_and_exits_non_zero(pareto_run):
     assert not (out / "eco_reserve_50.csv").exists()
 
 
-def test_pareto_writes_its_figures(pareto_run):
+def test_pareto_writes_its_figures(pareto_run, tmp_path):
     _, out, _ = pareto_run
     names = ["pareto.png"] + [
         f"eco_reserve_{r}_{k}.png" for r in (5, 20) for k in ("speed", "forces", "energy")
@@ -200,6 +200,13 @@ def test_pareto_writes_its_figures(pareto_run):
     assert not list(out.glob("*_couplers.png"))  # a point train has no couplers
     listed = json.loads((out / "eco_summary.json").read_text())["files"]
     assert set(names) <= set(listed)
+    # a table with coupler columns gets their figure too
+    frame = pd.read_csv(out / "eco_reserve_5.csv")
+    frame["coupler_loco-wagon1_N"] = 0.1 * frame["electric_force_N"]
+    frame["coupler_wagon1-wagon2_N"] = 0.05 * frame["electric_force_N"]
+    written = plot_eco(frame, tmp_path, "withcouplers")
+    assert [p.name for p in written][-1] == "withcouplers_couplers.png"
+    assert (tmp_path / "withcouplers_couplers.png").read_bytes().startswith(PNG_MAGIC)
 
 
 # ---------------------------------------------------------------------- the reference table

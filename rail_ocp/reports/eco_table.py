@@ -444,8 +444,12 @@ def reference_table(
         context = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(min(workers, len(pairs)), mp_context=context) as pool:
             futures = {pool.submit(_pair_rows, t, c, reserves, settings): k for k, (t, c) in enumerate(pairs)}
-            for fut in concurrent.futures.as_completed(futures):
-                done(futures[fut], fut.result())
+            try:
+                for fut in concurrent.futures.as_completed(futures):
+                    done(futures[fut], fut.result())
+            except BaseException:  # Ctrl-C: no pair that has not started starts
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     m = machine()
     frame = pd.DataFrame(
         [row | {"machine": _machine_line(m)} for k in range(len(pairs)) for row in rows[k]],
