@@ -852,6 +852,8 @@ def eco_table(
     _setup_logging(quiet)
     chosen = parse_reserves(reserves, "--reserves")
     track_list = None if tracks is None else [t.strip() for t in tracks.split(",") if t.strip()]
+    if track_list == []:
+        raise SettingsError(f"--tracks {tracks!r}: no track given")
     train_list = None if trains is None else parse_trains(trains)
     settings = EcoSettings() if interval is None else EcoSettings(interval_s=interval)
     with _results(out, "ttobench_reference.json", quiet) as rs:

@@ -240,3 +240,16 @@ def test_reference_table_rows_and_columns(tmp_path):
     assert header in md and f"{ok.energy_kWh:.2f}" in md
     assert "top speed 80 km/h" in md and eco_table.RULE in md
     assert "Python" in md and "cores" in md
+
+
+def test_reference_table_in_processes_keeps_the_order(tmp_path):
+    """Pairs solved in worker processes come back in the table's order, as the serial
+    table has them (pairs that need no NLP: excluded by the rule, or a track that does not
+    load)."""
+    tracks = [str(_track(tmp_path / "level140.json", [(0.0, 140)])), "ttobench:no_such_track"]
+    trains = [TrainChoice("ttobench:CN_Beijing_Subway"), TrainChoice("class232_freight", wagons=20)]
+    columns = ["track", "train", "status", "message"]
+    serial = eco_table.reference_table(tracks, trains, [10.0], workers=1).frame[columns]
+    parallel = eco_table.reference_table(tracks, trains, [10.0], workers=2).frame[columns]
+    assert list(serial["status"]) == ["excluded", "excluded", "failed", "failed"]
+    pd.testing.assert_frame_equal(parallel, serial)
