@@ -694,6 +694,14 @@ ReserveOpt = Annotated[
 ]
 
 
+def _eco_settings(interval: float | None) -> Any:
+    """The eco runs' settings from ``--interval`` (``None``: the defaults), for ``eco``,
+    ``eco --pareto`` and ``eco-table`` alike."""
+    from rail_ocp.ocp.eco import EcoSettings
+
+    return EcoSettings() if interval is None else EcoSettings(interval_s=interval)
+
+
 @app.command()
 @_fail_cleanly
 def eco(
@@ -727,7 +735,7 @@ def eco(
 ) -> None:
     """Energy-optimal driving under a trip time (or the minimum running time), with its round trip."""
     from rail_ocp.io.files import write_csv
-    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+    from rail_ocp.ocp.eco import solve_eco
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
@@ -738,13 +746,13 @@ def eco(
 
         reserves = parse_reserves(pareto)
         model_args = (route, train, wagons, load, fidelity)
-        _eco_pareto(model_args, EcoSettings(interval_s=interval), reserves, out, dt, plot, quiet)
+        _eco_pareto(model_args, _eco_settings(interval), reserves, out, dt, plot, quiet)
         return
     with _results(out, "eco_summary.json", quiet) as rs:
         model = _model(route, train, wagons, load, fidelity)
         result = solve_eco(
             model,
-            EcoSettings(interval_s=interval),
+            _eco_settings(interval),
             trip_time_s=trip_time,
             time_reserve=None if time_reserve is None else time_reserve / 100.0,
             minimum_time=minimum_time,
@@ -846,7 +854,6 @@ def eco_table(
     quiet: QuietOpt = False,
 ) -> None:
     """The TTOBench reference table: every track with each train that can run it, at each reserve."""
-    from rail_ocp.ocp.eco import EcoSettings
     from rail_ocp.reports.eco_table import parse_reserves, parse_trains, reference_table, write_reference
 
     _setup_logging(quiet)
@@ -855,7 +862,7 @@ def eco_table(
     if track_list == []:
         raise SettingsError(f"--tracks {tracks!r}: no track given")
     train_list = None if trains is None else parse_trains(trains)
-    settings = EcoSettings() if interval is None else EcoSettings(interval_s=interval)
+    settings = _eco_settings(interval)
     with _results(out, "ttobench_reference.json", quiet) as rs:
         table = reference_table(track_list, train_list, chosen, settings, workers)
         given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers}

@@ -178,7 +178,9 @@ def plot_eco(
         xlabel="Position of the front [km]", ylabel="Speed [km/h]", title=f"Speed and driving regime{suffix}"
     )
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower center", ncol=6, fontsize=8)
+    handles, labels = ax.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: REGIMES.index(labels[i]) if labels[i] in REGIMES else 9)
+    ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="lower center", ncol=6, fontsize=8)
     paths.append(save_figure(fig, out_dir / f"{prefix}_speed.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4))
