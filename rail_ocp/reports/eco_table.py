@@ -49,6 +49,7 @@ __all__ = [
     "can_run",
     "default_trains",
     "machine",
+    "one_line",
     "pareto_front",
     "parse_reserves",
     "parse_trains",
