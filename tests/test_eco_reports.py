@@ -240,6 +240,8 @@ def test_reference_table_rows_and_columns(tmp_path):
     assert header in md and f"{ok.energy_kWh:.2f}" in md
     assert "top speed 80 km/h" in md and eco_table.RULE in md
     assert "Python" in md and "cores" in md
+    # what the rule read of each train: 391 t, 140 km/h, 213.9 kN (the VIRM6's file)
+    assert "| ttobench:NL_Intercity_VIRM6 | 391 | 140 | 214 | – |" in md
 
 
 def test_reference_table_in_processes_keeps_the_order(tmp_path):

@@ -390,6 +390,7 @@ class ReferenceTable:
     wall_time_s: float
     workers: int
     started_utc: str
+    trains: list[dict[str, Any]] = field(default_factory=list)
 
 
 def reference_table(
@@ -456,7 +457,27 @@ def reference_table(
         [row | {"machine": _machine_line(m)} for k in range(len(pairs)) for row in rows[k]],
         columns=list(REFERENCE_COLUMNS),
     )
-    return ReferenceTable(frame, m, settings, reserves, time.perf_counter() - t0, max(workers, 1), started)
+    wall = time.perf_counter() - t0
+    return ReferenceTable(frame, m, settings, reserves, wall, max(workers, 1), started, _train_facts(trains))
+
+
+def _train_facts(trains: Sequence[TrainChoice]) -> list[dict[str, Any]]:
+    """What the rule of :func:`can_run` reads of each train (a train that does not load is left out)."""
+    facts = []
+    for choice in trains:
+        try:
+            train = choice.load_train()
+        except Exception as exc:  # its rows say why already
+            log.info("train %s: %s", choice.label, one_line(exc))
+            continue
+        facts.append({
+            "train": choice.label,
+            "mass_t": (train.limits.static_mass_kg if train.limits is not None else train.mass_kg) / 1e3,
+            "top_speed_kmh": _top_speed_mps(train) * 3.6,
+            "starting_force_kN": _starting_force_N(train) / 1e3,
+            "length_m": _length_m(train),
+        })  # fmt: skip
+    return facts
 
 
 def _cell(value: Any, spec: str) -> str:
@@ -487,6 +508,16 @@ def _results_markdown(frame: pd.DataFrame) -> str:
     return _markdown(header, rows, "llrrrrrrrl") if rows else "(none)"
 
 
+def _trains_markdown(trains: list[dict[str, Any]]) -> str:
+    header = ("Train", "Mass [t]", "Top speed [km/h]", "Force at standstill [kN]", "Length [m]")
+    rows = [
+        (f["train"], f"{f['mass_t']:.0f}", f"{f['top_speed_kmh']:.0f}", f"{f['starting_force_kN']:.0f}",
+         _cell(f["length_m"], ".0f"))
+        for f in trains
+    ]  # fmt: skip
+    return _markdown(header, rows, "lrrrr") if rows else "(none)"
+
+
 def write_reference(table: ReferenceTable, out_dir: Path, command: str) -> list[Path]:
     """``ttobench_reference.csv`` and ``ttobench_reference.md`` into ``out_dir`` (a result
     set's staging folder); ``command`` is the command line the report names."""
@@ -509,6 +540,7 @@ def write_reference(table: ReferenceTable, out_dir: Path, command: str) -> list[
         "runs_ok": int((ran["status"] == "ok").sum()),
         "runs_failed": len(failed),
         "results_table": _results_markdown(ran),
+        "trains_table": _trains_markdown(table.trains),
         "excluded_table": _markdown(
             ("Track", "Train", "Why not"),
             [(r.track, r.train, r.message) for r in excluded.itertuples(index=False)],
