@@ -5,7 +5,7 @@ Run from the repository root::
 
     python bench/bench_eco_table.py [--tracks ttobench:CH_Stadelhofen_Altstetten]
         [--trains ttobench:CN_Beijing_Subway,ttobench:CH_Stadler_FLIRT_TPF]
-        [--reserves 10,20] [--interval 2] [--workers 2] [--rounds 1]
+        [--reserves 10,20] [--interval METRES] [--workers 2] [--rounds 1]
 
 Each round runs the same table serially and then on ``--workers`` processes (the order
 alternates between rounds, so that both see the same load); reported: the median wall time
@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--tracks", default="ttobench:CH_Stadelhofen_Altstetten")
     ap.add_argument("--trains", default="ttobench:CN_Beijing_Subway,ttobench:CH_Stadler_FLIRT_TPF")
     ap.add_argument("--reserves", default="10,20")
-    ap.add_argument("--interval", type=float, default=2.0)
+    ap.add_argument("--interval", type=float, default=None, help="collocation interval [m] (default: eco's)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
@@ -48,7 +48,7 @@ def main() -> None:
     tracks = [t.strip() for t in args.tracks.split(",") if t.strip()]
     trains = parse_trains(args.trains)
     reserves = parse_reserves(args.reserves, "--reserves")
-    settings = EcoSettings(interval_s=args.interval)
+    settings = EcoSettings() if args.interval is None else EcoSettings(interval_m=args.interval)
     load_before = os.getloadavg()
     walls: dict[int, list[float]] = {1: [], args.workers: []}
     solve_s: list[float] = []
@@ -70,7 +70,7 @@ def main() -> None:
         "tracks": tracks,
         "trains": [t.label for t in trains],
         "reserves_percent": list(reserves),
-        "interval_s": args.interval,
+        "interval_m": args.interval,
         "workers": args.workers,
         "rounds": args.rounds,
         "serial_wall_s": walls[1],

@@ -325,15 +325,32 @@ FidelityOpt = Annotated[
 ]
 
 
+AdhesionOpt = Annotated[
+    str,
+    typer.Option(
+        "--adhesion",
+        help=_h(
+            "Wheel-rail adhesion: dry (Curtius-Kniffler, where the train file has [adhesion]), "
+            "wet (times its wet_rail_factor) or off."
+        ),
+    ),
+]
+
+
 def _model(
-    route: str, train: str, wagons: int | None = None, load: str | None = None, fidelity: str = "multibody"
+    route: str,
+    train: str,
+    wagons: int | None = None,
+    load: str | None = None,
+    fidelity: str = "multibody",
+    adhesion: str = "dry",
 ) -> Any:
     from rail_ocp.model.train_model import ModelOptions, TrainModel
     from rail_ocp.scenario import load_route
     from rail_ocp.scenario.consist import load_consist
 
     # Yaw states only where bodies turn relative to each other; otherwise yaw = track heading.
-    options = ModelOptions(yaw=fidelity == "multibody")
+    options = ModelOptions(yaw=fidelity == "multibody", adhesion=adhesion)
     return TrainModel(
         load_consist(train, wagons=wagons, load=load, fidelity=fidelity), load_route(route), options
     )
@@ -434,6 +451,7 @@ def forward(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
+    adhesion: AdhesionOpt = "dry",
     voltage: Annotated[
         float,
         _checked("--voltage", "-V", help="Constant track voltage [V].", lo=-1e6, hi=1e6),
@@ -449,7 +467,7 @@ def forward(
 
     _setup_logging(quiet)
     with _results(out, "forward_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         lo, hi = model.train.voltage_min_V, model.train.voltage_max_V
         if not lo <= voltage <= hi:
             raise SettingsError(f"--voltage {voltage} V lies outside the controller limits [{lo}, {hi}] V")
@@ -466,6 +484,7 @@ def feedback(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "multibody",
+    adhesion: AdhesionOpt = "dry",
     gain: GainOpt = 500.0,
     sigma: SigmaOpt = 8.0,
     v_des: VdesOpt = None,
@@ -488,7 +507,7 @@ def feedback(
         gain_V_per_mps=gain, clip=clip, reference=_reference(sigma, v_des, profile, tracking)
     )
     with _results(out, "feedback_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         _check_size(model, dt, v_des)
         sol = simulate_feedback(model, fb, settings=IntegratorSettings(dt_s=dt, compile=compile))
         extra = _loop_checks(model, sol, gain)
@@ -699,7 +718,67 @@ def _eco_settings(interval: float | None) -> Any:
     ``eco --pareto`` and ``eco-table`` alike."""
     from rail_ocp.ocp.eco import EcoSettings
 
-    return EcoSettings() if interval is None else EcoSettings(interval_s=interval)
+    return EcoSettings() if interval is None else EcoSettings(interval_m=interval)
+
+
+JourneyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--journey",
+        help=_h(
+            "A timetable: ttobench:<ID> or a TTOBench journey .json (timing points, stops); "
+            "the track is the journey's."
+        ),
+    ),
+]
+DwellOpt = Annotated[
+    float,
+    _checked(
+        "--min-dwell", help="Shortest stand at an intermediate station [s] (with --journey).", lo=0, hi=1e5
+    ),
+]
+
+
+def _eco_journey(
+    spec: str,
+    train: str,
+    wagons: int | None,
+    load: str | None,
+    fidelity: str,
+    settings: Any,
+    min_dwell_s: float,
+    out: Path,
+    dt: float | None,
+    quiet: bool,
+) -> None:
+    """``railocp eco --journey``: every leg of a timetable, energy-optimal."""
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.model.train_model import ModelOptions
+    from rail_ocp.ocp.eco_journey import solve_journey
+    from rail_ocp.scenario.consist import load_consist
+    from rail_ocp.scenario.journey import load_journey
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    with _results(out, "eco_summary.json", quiet) as rs:
+        timetable = load_journey(spec)
+        consist = load_consist(train, wagons=wagons, load=load, fidelity=fidelity)
+        result = solve_journey(
+            consist,
+            timetable,
+            settings,
+            ModelOptions(yaw=fidelity == "multibody"),
+            min_dwell_s,
+            IntegratorSettings(dt_s=dt),
+        )
+        write_csv(result.frame, rs.path("eco.csv"))
+        rs.summary = result.summary
+    if not quiet:
+        s = result.summary
+        legs = "; ".join(
+            f"leg {r['leg']}: {r['departure_s']:.0f}-{r['arrival_s']:.0f} s, {r['energy_kWh']:.2f} kWh"
+            for r in s["legs"]
+        )
+        console.print(f"{s['journey']}: {s['energy_kWh']:.2f} kWh, arrival {s['trip_time_s']:.1f} s ({legs})")
 
 
 @app.command()
@@ -715,9 +794,16 @@ def eco(
     wagons: WagonsOpt = None,
     load: LoadOpt = None,
     fidelity: FidelityOpt = "point",
+    adhesion: AdhesionOpt = "dry",
     interval: Annotated[
-        float, _checked("--interval", help="Collocation interval [s] (default 0.5 s).", lo=0.01, hi=600)
-    ] = 0.5,
+        float | None,
+        _checked(
+            "--interval",
+            help="Collocation interval along the track [m] (default 200 m, at most 1/60 of the run).",
+            lo=1,
+            hi=10000,
+        ),
+    ] = None,
     pareto: Annotated[
         str | None,
         typer.Option(
@@ -728,6 +814,8 @@ def eco(
             ),
         ),
     ] = None,
+    journey: JourneyOpt = None,
+    min_dwell: DwellOpt = 0.0,
     out: OutOpt = RUN_OUT,
     dt: DtOpt = None,
     plot: PlotOpt = False,
@@ -739,20 +827,30 @@ def eco(
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
+    settings = _eco_settings(interval)
+    if journey is not None:
+        if trip_time is not None or time_reserve is not None or minimum_time or pareto is not None:
+            raise SettingsError(
+                "--journey sets the times: give no --trip-time, --time-reserve, --minimum-time or --pareto"
+            )
+        _eco_journey(journey, train, wagons, load, fidelity, settings, min_dwell, out, dt, quiet)
+        return
     if sum((trip_time is not None, time_reserve is not None, minimum_time, pareto is not None)) != 1:
-        raise SettingsError("give exactly one of --trip-time, --time-reserve, --minimum-time or --pareto")
+        raise SettingsError(
+            "give exactly one of --trip-time, --time-reserve, --minimum-time, --pareto or --journey"
+        )
     if pareto is not None:
         from rail_ocp.reports.eco_table import parse_reserves
 
         reserves = parse_reserves(pareto)
-        model_args = (route, train, wagons, load, fidelity)
-        _eco_pareto(model_args, _eco_settings(interval), reserves, out, dt, plot, quiet)
+        model_args = (route, train, wagons, load, fidelity, adhesion)
+        _eco_pareto(model_args, settings, reserves, out, dt, plot, quiet)
         return
     with _results(out, "eco_summary.json", quiet) as rs:
-        model = _model(route, train, wagons, load, fidelity)
+        model = _model(route, train, wagons, load, fidelity, adhesion)
         result = solve_eco(
             model,
-            _eco_settings(interval),
+            settings,
             trip_time_s=trip_time,
             time_reserve=None if time_reserve is None else time_reserve / 100.0,
             minimum_time=minimum_time,
@@ -846,7 +944,9 @@ def eco_table(
     ] = None,
     interval: Annotated[
         float | None,
-        _checked("--interval", help="Collocation interval [s] (default: eco's).", lo=0.01, hi=600),
+        _checked(
+            "--interval", help="Collocation interval along the track [m] (default: eco's).", lo=1, hi=10000
+        ),
     ] = None,
     workers: Annotated[
         int, _checked("--workers", help="Track-train pairs solved at once, each in a process.", lo=1, hi=256)

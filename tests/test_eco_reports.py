@@ -153,7 +153,7 @@ def pareto_run(tmp_path_factory):
     out = tmp / "out"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(eco_table, "solve_eco", solve)
-        args = ["eco", "--route", track, "--train", "ttobench:NL_Intercity_VIRM6", "--interval", 2,
+        args = ["eco", "--route", track, "--train", "ttobench:NL_Intercity_VIRM6",
                 "--pareto", "5,20,50", "--plot", "--out", out]  # fmt: skip
         result = runner.invoke(app, [str(a) for a in args])
     return result, out, calls
@@ -217,7 +217,7 @@ def test_reference_table_rows_and_columns(tmp_path):
     out = tmp_path / "eco"
     args = ["eco-table", "--tracks", f"{track},ttobench:no_such_track",
             "--trains", "ttobench:NL_Intercity_VIRM6,ttobench:CN_Beijing_Subway",
-            "--reserves", "20", "--interval", 2, "--out", out]  # fmt: skip
+            "--reserves", "20", "--out", out]  # fmt: skip
     result = runner.invoke(app, [str(a) for a in args])
     assert result.exit_code == 0, result.output
     frame = pd.read_csv(out / "ttobench_reference.csv")
