@@ -30,7 +30,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Any, Literal
 
 import casadi as ca
@@ -40,11 +40,13 @@ from pydantic import Field
 from rail_ocp.errors import SettingsError
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.limits import adhesion_limit, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.timetable import PassingPoint
 from rail_ocp.ocp.transcription import NlpResult, transcribe
 from rail_ocp.ocp.transcription import collocation_coefficients as _collocation
+from rail_ocp.ocp.warm_start import quasi_static
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
 from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, finish_point
 
@@ -110,6 +112,13 @@ class EcoSettings:
     limit_width_m
         Width of the smoothed steps of the speed limit (each completed before a lower limit
         begins, begun after the train has passed a higher one's start).
+    max_coupler_force_N
+        The coupler-force limit (``--max-coupler-force``); ``None``: the train file's
+        ``[coupler] max_force_N``, if it has one (:func:`rail_ocp.ocp.limits.train_limits`).
+        The adhesion limit is the model's (``ModelOptions.adhesion``).
+    couplers_limited
+        Whether a coupler limit applies at all (``False``: the run a binding limit is
+        compared with).
     ipopt
         Ipopt's settings.
     """
@@ -123,6 +132,8 @@ class EcoSettings:
     controls: Literal["pointwise", "piecewise_constant"] = "pointwise"
     end_refinement: Annotated[int, Field(ge=0, le=10)] = 5
     limit_width_m: PositiveFloat = 20.0
+    max_coupler_force_N: PositiveFloat | None = None
+    couplers_limited: bool = True
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
@@ -193,6 +204,10 @@ def energy_terms(ocp: TrainOcp, smooth_W: float = SMOOTH_MIN_W) -> dict[str, ca.
 def _common(ocp: TrainOcp, settings: EcoSettings) -> None:
     """The constraints both problems share."""
     model, train = ocp.model, ocp.model.train
+    if settings.couplers_limited:
+        train_limits(ocp, settings.max_coupler_force_N)
+    elif model.adhesion_factor is not None:
+        adhesion_limit(ocp, model.adhesion_factor)
     route = model.route
     length = float(sum(v.length_m for v in train.vehicles))
     limit = speed_limit_expr(route.speed_limits_mps, length, ocp.front_m, settings.limit_width_m)
@@ -293,9 +308,11 @@ def minimum_time_problem(model: TrainModel, settings: EcoSettings, scale_s: floa
 # ---------------------------------------------------------------------- warm start
 @dataclass(frozen=True)
 class PointTrain:
-    """The constants of a train of one body and one motor, in its steady state: the
-    back-emf per speed and the force per ampere (Eqs. 4-7), the armature resistance, the
-    Davis coefficients (Eqs. 8-9) and the regularisation speed of their constant term."""
+    """The constants of a train as one body, in its steady state: the back-emf per speed
+    of a motor and the train's force per ampere of every motor's current (Eqs. 4-7; its
+    motors are alike, carry the same current and all drive at the train's speed), a
+    motor's armature resistance, the Davis coefficients of every vehicle together (Eqs.
+    8-9) and the regularisation speed of their constant term."""
 
     emf_V_per_mps: float
     force_N_per_A: float
@@ -305,17 +322,26 @@ class PointTrain:
 
     @classmethod
     def of(cls, model: TrainModel) -> PointTrain:
-        """The constants of ``model``'s train (one motor, a current limit)."""
+        """The constants of ``model``'s train (alike motors, a current limit)."""
         train = model.train
-        if len(train.motors) != 1 or train.current_max_A is None:
-            raise SettingsError("the flat-out run needs a train with one motor and a current limit")
-        motor = train.motors[0]
-        radius_m = 0.5 * motor.wheel_diameter_m
+        if not train.motors or train.current_max_A is None:
+            raise SettingsError("the flat-out run needs a train with motors and a current limit")
+
+        def constants(motor: Any) -> tuple[float, float, float]:
+            radius_m = 0.5 * motor.wheel_diameter_m
+            emf = motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m
+            force = 2.0 * motor.torque_Nm_per_A * motor.count * len(motor.wheelsets) / radius_m
+            return emf, force, motor.resistance_ohm
+
+        each = [constants(m) for m in train.motors]
+        if not np.allclose(each, each[0], rtol=1e-9, atol=0.0):
+            raise SettingsError("the flat-out run needs a train whose motors are alike")
+        emf_V_per_mps, force_N_per_A, resistance_ohm = each[0]
         veh = train.vehicles
         return cls(
-            emf_V_per_mps=motor.back_emf_V_per_rad_per_s * motor.gear_ratio / radius_m,
-            force_N_per_A=2.0 * motor.torque_Nm_per_A * motor.count / radius_m,
-            resistance_ohm=motor.resistance_ohm,
+            emf_V_per_mps=emf_V_per_mps,
+            force_N_per_A=force_N_per_A * len(each),
+            resistance_ohm=resistance_ohm,
             davis=(
                 sum(v.davis_a_N for v in veh),
                 sum(v.davis_b_Ns_per_m for v in veh),
@@ -651,7 +677,15 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
             "power_W": net_W,
             "energy_kWh": energy_J / J_PER_KWH,
         }
+        | {
+            f"coupler_{name}_N": row
+            for name, row in zip(model.coupler_names, _coupler_rows(model, sol), strict=True)
+        }
     )
+
+
+def _coupler_rows(model: TrainModel, sol: Solution) -> np.ndarray:
+    return coupler_forces_N(model, sol) if model.coupler_names else np.zeros((0, len(sol.time_s)))
 
 
 def energy_balance(
@@ -896,10 +930,10 @@ def solve_eco(
     flat = flat_out_run(model, settings.limit_width_m)
     summary: dict[str, Any] = {"flat_out_time_s": float(flat.time_s[-1])}
     build_s = solve_s = 0.0
-    warm = flat
+    warm = quasi_static(model, flat)
     if minimum_time or time_reserve is not None:
         t_guess = float(flat.time_s[-1])
-        tr, res = _solve(minimum_time_problem(model, settings, t_guess), flat, t_guess, settings)
+        tr, res = _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
         build_s, solve_s = tr.build_time_s, tr.solve_time_s
         summary["minimum_time_s"] = float(res.time_s[-1])
         summary["minimum_time_ipopt_iterations"] = res.iterations
@@ -928,7 +962,8 @@ def solve_eco(
         "energy_kWh": nlp_bal["net_kWh"],
         "trip_time_s": float(res.time_s[-1]),
         "regenerated_kWh": nlp_bal["regenerated_kWh"],
-        "max_coupler_force_N": None,
+        "max_coupler_force_N": peak_coupler_force_N(model, nlp),
+        "limits": applied_limits(model, settings),
         "ipopt_status": res.status,
         "ipopt_iterations": res.iterations,
         "nlp_intervals": tr.n_int,
@@ -938,6 +973,62 @@ def solve_eco(
         "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
+    limit_N = summary["limits"]["max_coupler_force_N"]
+    if not minimum_time and limit_N is not None and summary["max_coupler_force_N"] >= COUPLER_BINDS * limit_N:
+        free = solve_eco(
+            model,
+            replace(settings, couplers_limited=False),
+            trip_time_s=summary["trip_time_limit_s"],
+            output=output,
+            passing=passing,
+            earliest_arrival_s=earliest_arrival_s,
+        ).summary
+        summary["coupler_limit"] = {
+            "binds": True,
+            "energy_without_limit_kWh": free["energy_kWh"],
+            "max_coupler_force_without_limit_N": free["max_coupler_force_N"],
+            "energy_rise_kWh": summary["energy_kWh"] - free["energy_kWh"],
+            "energy_rise": summary["energy_kWh"] / free["energy_kWh"] - 1.0,
+        }
+        summary["wall_time_s"] = time.perf_counter() - t_start
+    elif limit_N is not None:
+        summary["coupler_limit"] = {"binds": False}
     frame = trajectory_table(model, rt, settings)
     frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     return EcoResult(nlp, rt, summary, frame)
+
+
+COUPLER_BINDS = 0.999
+"""A coupler limit binds where the optimum's peak coupler force reaches this share of it."""
+
+
+def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
+    """Every coupler's force (tension positive) at every sample of ``sol``
+    (couplers by rows, in the order of ``model.coupler_names``)."""
+    n = len(sol.time_s)
+    return np.array(model.coupler_forces.map(n)(sol.states[: model.nx], np.asarray(sol.p))).reshape(-1, n)
+
+
+def peak_coupler_force_N(model: TrainModel, sol: Solution) -> float | None:
+    """The largest coupler force in magnitude along ``sol`` (``None``: no couplers)."""
+    if not model.coupler_names:
+        return None
+    return float(np.abs(coupler_forces_N(model, sol)).max())
+
+
+def applied_limits(model: TrainModel, settings: EcoSettings) -> dict[str, Any]:
+    """The adhesion and coupler limits an eco run of ``model`` applies (for its summary)."""
+    train = model.train
+    coupler_N = None
+    if settings.couplers_limited and model.coupler_names:
+        coupler_N = settings.max_coupler_force_N or train.max_coupler_force_N
+    return {
+        "adhesion": model.options.adhesion if model.adhesion_factor is not None else None,
+        "adhesion_factor": model.adhesion_factor,
+        "max_coupler_force_N": coupler_N,
+        "max_coupler_force_source": None
+        if coupler_N is None
+        else (
+            "--max-coupler-force" if settings.max_coupler_force_N else f"{train.name}: [coupler] max_force_N"
+        ),
+    }
