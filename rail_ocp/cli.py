@@ -713,6 +713,15 @@ ReserveOpt = Annotated[
 ]
 
 
+def _eco_settings(interval: float | None, max_coupler_force: float | None = None) -> Any:
+    """The eco runs' settings from ``--interval`` and ``--max-coupler-force`` (``None``: the
+    defaults), for ``eco``, ``eco --pareto`` and ``eco-table`` alike."""
+    from rail_ocp.ocp.eco import EcoSettings
+
+    given = {"interval_m": interval, "max_coupler_force_N": max_coupler_force}
+    return EcoSettings(**{k: v for k, v in given.items() if v is not None})
+
+
 JourneyOpt = Annotated[
     str | None,
     typer.Option(
@@ -797,6 +806,16 @@ def eco(
             hi=10000,
         ),
     ] = None,
+    pareto: Annotated[
+        str | None,
+        typer.Option(
+            "--pareto",
+            help=_h(
+                "Time reserves in percent, e.g. 0,5,10,20: the energy-optimal run at each over the "
+                "minimum running time (solved once); writes pareto.csv and pareto.png."
+            ),
+        ),
+    ] = None,
     max_coupler_force: Annotated[
         float | None,
         _checked(
@@ -816,21 +835,29 @@ def eco(
 ) -> None:
     """Energy-optimal driving under a trip time (or the minimum running time), with its round trip."""
     from rail_ocp.io.files import write_csv
-    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+    from rail_ocp.ocp.eco import solve_eco
     from rail_ocp.simulate.integrate import IntegratorSettings
 
     _setup_logging(quiet)
-    given = {"interval_m": interval, "max_coupler_force_N": max_coupler_force}
-    settings = EcoSettings(**{k: v for k, v in given.items() if v is not None})
+    settings = _eco_settings(interval, max_coupler_force)
     if journey is not None:
-        if trip_time is not None or time_reserve is not None or minimum_time:
+        if trip_time is not None or time_reserve is not None or minimum_time or pareto is not None:
             raise SettingsError(
-                "--journey sets the times: give no --trip-time, --time-reserve or --minimum-time"
+                "--journey sets the times: give no --trip-time, --time-reserve, --minimum-time or --pareto"
             )
         _eco_journey(journey, train, wagons, load, fidelity, adhesion, settings, min_dwell, out, dt, quiet)
         return
-    if sum((trip_time is not None, time_reserve is not None, minimum_time)) != 1:
-        raise SettingsError("give exactly one of --trip-time, --time-reserve, --minimum-time or --journey")
+    if sum((trip_time is not None, time_reserve is not None, minimum_time, pareto is not None)) != 1:
+        raise SettingsError(
+            "give exactly one of --trip-time, --time-reserve, --minimum-time, --pareto or --journey"
+        )
+    if pareto is not None:
+        from rail_ocp.reports.eco_table import parse_reserves
+
+        reserves = parse_reserves(pareto)
+        model_args = (route, train, wagons, load, fidelity, adhesion)
+        _eco_pareto(model_args, settings, reserves, out, dt, plot, quiet)
+        return
     with _results(out, "eco_summary.json", quiet) as rs:
         model = _model(route, train, wagons, load, fidelity, adhesion)
         result = solve_eco(
@@ -843,9 +870,9 @@ def eco(
         )
         write_csv(result.frame, rs.path("eco.csv"))
         if plot:
-            from rail_ocp.reports.plots import plot_solution
+            from rail_ocp.reports.eco_plots import plot_eco
 
-            plot_solution(result.roundtrip, rs.staging, "eco")
+            plot_eco(result.frame, rs.staging, "eco", f"{model.route.name} / {model.train.name}")
         rs.summary = result.summary
     if not quiet:
         s = result.summary
@@ -865,6 +892,119 @@ def eco(
             if cost.get("binds"):
                 text += f"; the limit binds and costs {cost['energy_rise_kWh']:.2f} kWh ({cost['energy_rise']:+.2%})"
             console.print(text)
+
+
+def _eco_pareto(
+    model_args: tuple[Any, ...], settings: Any, reserves: tuple[float, ...], out: Path, dt: float | None,
+    plot: bool, quiet: bool,
+) -> None:  # fmt: skip
+    """``railocp eco --pareto``: the front's table, figure and runs as one result set; exit
+    code 1 naming the reserves that failed (after writing the others)."""
+    from rail_ocp.io.files import write_csv
+    from rail_ocp.reports.eco_plots import plot_eco, plot_pareto
+    from rail_ocp.reports.eco_table import pareto_front
+    from rail_ocp.simulate.integrate import IntegratorSettings
+
+    with _results(out, "eco_summary.json", quiet) as rs:
+        model = _model(*model_args)
+        front = pareto_front(model, settings, reserves, output=IntegratorSettings(dt_s=dt))
+        title = f"{model.route.name} / {model.train.name}"
+        write_csv(front.table, rs.path("pareto.csv"))
+        plot_pareto(front.table, rs.path("pareto.png"), title)
+        for reserve, run in front.runs.items():
+            name = f"eco_reserve_{reserve:g}"
+            write_csv(run.frame, rs.path(f"{name}.csv"))
+            if plot:
+                plot_eco(run.frame, rs.staging, name, f"{title}, reserve {reserve:g} %")
+        rs.summary = {
+            "route": model.route.name,
+            "train": model.train.name,
+            "minimum_time_s": front.minimum.summary["minimum_time_s"],
+            "minimum_time": front.minimum.summary,
+            "pareto": front.table.to_dict("records"),
+            "failed_reserves_percent": front.failed,
+        }
+    if not quiet:
+        table = Table(title=escape(f"Pareto front: {title}"))
+        for col in ("reserve", "trip time [s]", "energy [kWh]", "regenerated [kWh]", "iterations", "status"):
+            table.add_column(escape(col), justify="right")
+        for r in front.table.itertuples(index=False):
+            ok = r.status == "ok"
+            cells = [f"{r.trip_time_s:.1f}", f"{r.energy_kWh:.2f}", f"{r.regenerated_kWh:.2f}",
+                     f"{r.ipopt_iterations}"] if ok else ["-"] * 4  # fmt: skip
+            table.add_row(f"{r.reserve_percent:g} %", *cells, "ok" if ok else escape(r.message))
+        console.print(table)
+    if front.failed:
+        raise SettingsError(
+            "the Pareto front is incomplete: time reserve(s) "
+            + ", ".join(f"{r:g} %" for r in front.failed)
+            + " failed (see pareto.csv)"
+        )
+
+
+@app.command("eco-table")
+@_fail_cleanly
+def eco_table(
+    out: OutOpt = Path("results/eco"),
+    reserves: Annotated[
+        str, typer.Option("--reserves", help=_h("Time reserves in percent over the minimum running time."))
+    ] = "5,10,20",
+    tracks: Annotated[
+        str | None,
+        typer.Option("--tracks", help=_h("Routes, comma-separated (default: every TTOBench track).")),
+    ] = None,
+    trains: Annotated[
+        str | None,
+        typer.Option(
+            "--trains",
+            help=_h(
+                "Trains, comma-separated, NAME or NAME:WAGONS (default: the four TTOBench trains "
+                "and class232_freight:20, loaded)."
+            ),
+        ),
+    ] = None,
+    interval: Annotated[
+        float | None,
+        _checked(
+            "--interval", help="Collocation interval along the track [m] (default: eco's).", lo=1, hi=10000
+        ),
+    ] = None,
+    workers: Annotated[
+        int, _checked("--workers", help="Track-train pairs solved at once, each in a process.", lo=1, hi=256)
+    ] = 1,
+    quiet: QuietOpt = False,
+) -> None:
+    """The TTOBench reference table: every track with each train that can run it, at each reserve."""
+    from rail_ocp.reports.eco_table import parse_reserves, parse_trains, reference_table, write_reference
+
+    _setup_logging(quiet)
+    chosen = parse_reserves(reserves, "--reserves")
+    track_list = None if tracks is None else [t.strip() for t in tracks.split(",") if t.strip()]
+    if track_list == []:
+        raise SettingsError(f"--tracks {tracks!r}: no track given")
+    train_list = None if trains is None else parse_trains(trains)
+    settings = _eco_settings(interval)
+    with _results(out, "ttobench_reference.json", quiet) as rs:
+        table = reference_table(track_list, train_list, chosen, settings, workers)
+        given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers}
+        command = f"railocp eco-table --out {out} --reserves {reserves}" + "".join(
+            f" {k} {v}" for k, v in given.items() if v is not None
+        )
+        write_reference(table, rs.staging, command)
+        frame = table.frame
+        rs.summary = {
+            "machine": table.machine,
+            "reserves_percent": list(table.reserves_percent),
+            "wall_time_s": table.wall_time_s,
+            "started_utc": table.started_utc,
+            "runs": int((frame["status"] != "excluded").sum()),
+            "failed": int((frame["status"] == "failed").sum()),
+            "excluded_pairs": int((frame["status"] == "excluded").sum()),
+        }
+    if not quiet:
+        s = rs.summary
+        console.print(f"{s['runs']} runs ({s['failed']} failed), {s['excluded_pairs']} pairs excluded, "
+                      f"in {s['wall_time_s']:.0f} s")  # fmt: skip
 
 
 @app.command()
