@@ -118,6 +118,7 @@ def by_fidelity():
     }
 
 
+@pytest.mark.slow  # the multibody NLP: about 100 s on a loaded 2-core machine
 @pytest.mark.parametrize("fidelity", ["point", "vehicle", "multibody"])
 def test_every_fidelity_solves_and_replays(by_fidelity, fidelity):
     s = by_fidelity[fidelity].summary
@@ -130,6 +131,7 @@ def test_every_fidelity_solves_and_replays(by_fidelity, fidelity):
     assert (by_fidelity[fidelity].frame["speed_mps"] <= LIMIT_MPS + 1e-3).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fidelity", ["vehicle", "multibody"])
 def test_the_fidelities_need_the_same_energy(by_fidelity, fidelity):
     """Issue #17: point, vehicle and multibody fidelity of one train, no coupler limit:
