@@ -829,7 +829,7 @@ def eco(
             minimum_time=minimum_time,
             output=IntegratorSettings(dt_s=dt),
         )
-        write_csv(result.frame, rs.path("eco.csv"))
+        write_csv(result.columns, rs.path("eco.csv"))
         if plot:
             from rail_ocp.reports.plots import plot_solution
 

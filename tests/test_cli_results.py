@@ -402,3 +402,31 @@ def test_the_inverse_reports_its_windows_and_writes_its_set(tmp_path):
     assert windows and windows[0][3] == "window 1"
     assert all(0 <= d <= t for _, d, t, _ in windows)
     assert sorted(verify_set(tmp_path, "inverse_summary.json")) == ["inverse.csv", "inverse_nlp.csv"]
+
+
+def test_write_csv_of_columns_is_the_dataframe_file_without_pandas(tmp_path):
+    """A mapping of numeric columns is written byte for byte as its DataFrame is, and
+    without importing pandas (the eco command's table)."""
+    import subprocess
+    import sys
+
+    import numpy as np
+    import pandas as pd
+
+    from rail_ocp.io.files import write_csv
+
+    rng = np.random.default_rng(3)
+    columns = {"time_s": np.linspace(0.0, 1.0, 7), "speed_mps": rng.normal(size=7) * 1e3}
+    columns["speed_mps"][2] = 1.0 / 3.0
+    a = write_csv(columns, tmp_path / "a.csv")
+    b = write_csv(pd.DataFrame(columns), tmp_path / "b.csv")
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_text().splitlines()[3].split(",")[1] == "0.3333333333"
+    code = (
+        "import sys, numpy as np; from rail_ocp.io.files import write_csv; "
+        f"write_csv({{'x_m': np.arange(3.0)}}, __import__('pathlib').Path({str(tmp_path / 'c.csv')!r})); "
+        "print('pandas' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    assert (tmp_path / "c.csv").read_text() == "x_m\n0\n1\n2\n"

@@ -10,7 +10,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,8 +51,23 @@ def _umask() -> int:
     return mask
 
 
-def write_csv(frame: pd.DataFrame, path: Path) -> Path:
-    """Write a table atomically, numbers to 10 significant digits."""
+def write_csv(frame: pd.DataFrame | Mapping[str, np.ndarray], path: Path) -> Path:
+    """Write a table atomically, numbers to 10 significant digits.
+
+    ``frame``: a DataFrame, or a mapping of column names to numeric arrays of one length
+    (written by numpy, without importing pandas: 0.4-0.7 s of a short command's start).
+    """
+
+    def write_numeric(tmp: Path, names: list[str], values: np.ndarray) -> None:
+        # numpy's writer is 4-6x faster than pandas' for an all-numeric table
+        with tmp.open("w") as fh:
+            fh.write(",".join(names) + "\n")
+            np.savetxt(fh, values, fmt="%.10g", delimiter=",")
+
+    if isinstance(frame, Mapping):
+        names = list(frame)
+        values = np.column_stack([np.asarray(frame[n], dtype=float) for n in names])
+        return write_atomic(path, lambda tmp: write_numeric(tmp, names, values))
 
     import pandas as pd
 
@@ -61,10 +76,7 @@ def write_csv(frame: pd.DataFrame, path: Path) -> Path:
             pd.api.types.is_numeric_dtype(dt) and not pd.api.types.is_bool_dtype(dt) for dt in frame.dtypes
         )
         if numeric:
-            # numpy's writer is 4-6x faster than pandas' for an all-numeric table
-            with tmp.open("w") as fh:
-                fh.write(",".join(frame.columns) + "\n")
-                np.savetxt(fh, frame.to_numpy(dtype=float), fmt="%.10g", delimiter=",")
+            write_numeric(tmp, list(frame.columns), frame.to_numpy(dtype=float))
         else:
             frame.to_csv(tmp, index=False, float_format="%.10g")
 

@@ -25,6 +25,7 @@ The minimum-time problem (:func:`minimum_time_problem`) has the same constraints
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import math
@@ -57,6 +58,8 @@ __all__ = [
     "minimum_time_problem",
     "solve_eco",
     "speed_limit_expr",
+    "trajectory_columns",
+    "trajectory_table",
 ]
 
 log = logging.getLogger(__name__)
@@ -442,12 +445,21 @@ def _guess_on_grid(tr: Any, warm: Solution, duration_s: float) -> np.ndarray:
 # ---------------------------------------------------------------------- solving
 @dataclass
 class EcoResult:
-    """The optimum, its round trip and its summary."""
+    """The optimum, its round trip and its summary; ``columns``: the ``eco.csv`` table of
+    the round trip (:func:`trajectory_columns`), ``frame``: the same as a DataFrame (pandas
+    is imported only when it is asked for)."""
 
     nlp: Solution
     roundtrip: Solution
     summary: dict[str, Any]
-    frame: Any
+    columns: dict[str, np.ndarray]
+
+    @functools.cached_property
+    def frame(self) -> Any:
+        """The ``eco.csv`` table as a pandas DataFrame."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
 
 
 def graded_lengths(
@@ -625,9 +637,14 @@ def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
 
 
 def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) -> Any:
-    """The ``eco.csv`` table of a trajectory (one row per sample of ``sol``)."""
+    """The ``eco.csv`` table of a trajectory (one row per sample of ``sol``), a DataFrame."""
     import pandas as pd
 
+    return pd.DataFrame(trajectory_columns(model, sol, settings))
+
+
+def trajectory_columns(model: TrainModel, sol: Solution, settings: EcoSettings) -> dict[str, np.ndarray]:
+    """The columns of :func:`trajectory_table`, as NumPy arrays."""
     brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
     f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
     drawn, regen, _, _, _, force, limit, speed, front = f
@@ -640,18 +657,16 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
     else:
         regen_N = np.zeros_like(brake)
     energy_J = np.concatenate([[0.0], np.cumsum(0.5 * (net_W[1:] + net_W[:-1]) * np.diff(sol.time_s))])
-    return pd.DataFrame(
-        {
-            "time_s": sol.time_s,
-            "position_m": front,
-            "speed_mps": speed,
-            "speed_limit_mps": limit,
-            "electric_force_N": force - regen_N,
-            "friction_brake_force_N": brake - regen_N,
-            "power_W": net_W,
-            "energy_kWh": energy_J / J_PER_KWH,
-        }
-    )
+    return {
+        "time_s": np.asarray(sol.time_s, dtype=float),
+        "position_m": front,
+        "speed_mps": speed,
+        "speed_limit_mps": limit,
+        "electric_force_N": force - regen_N,
+        "friction_brake_force_N": brake - regen_N,
+        "power_W": net_W,
+        "energy_kWh": energy_J / J_PER_KWH,
+    }
 
 
 def energy_balance(
@@ -938,6 +953,6 @@ def solve_eco(
         "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    frame = trajectory_table(model, rt, settings)
-    frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
-    return EcoResult(nlp, rt, summary, frame)
+    columns = trajectory_columns(model, rt, settings)
+    columns["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
+    return EcoResult(nlp, rt, summary, columns)
