@@ -133,9 +133,11 @@ SafeName = Annotated[str, Field(pattern=SAFE_NAME.pattern)]
 
 
 class _Table(BaseModel):
-    """Common configuration: unknown keys refused, strict types, finite numbers."""
+    """Common configuration: unknown keys refused, strict types, finite numbers. Each
+    model's validator is built when it first validates (``defer_build``), not at import:
+    a command that reads no TOML train or route builds none (0.1 s of the import)."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True, defer_build=True)
 
 
 # --------------------------------------------------------------------------- train TOML
