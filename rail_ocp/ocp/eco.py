@@ -39,6 +39,7 @@ import numpy as np
 from pydantic import Field
 
 from rail_ocp.errors import SettingsError
+from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.problem import TrainOcp
@@ -352,7 +353,7 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
     length = float(sum(v.length_m for v in veh))
     sym = ca.SX.sym("s")
     lim_fn = ca.Function("lim", [sym], [speed_limit_expr(route.speed_limits_mps, length, sym, limit_width_m)])
-    v_lim = np.array(lim_fn(s)).ravel()
+    v_lim = call_along(lim_fn, [s])[0]
     mass = train.mass_kg
     power_W = np.inf if train.power_max_W is None else train.power_max_W
 
