@@ -3,17 +3,24 @@ growth with the route's length (issue #17, "Speed").
 
 Usage::
 
-    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--out bench/results]
+    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--compare /work/main] [--out bench/results]
 
 What is measured
 ----------------
 * ``railocp eco --route ttobench:00_var_speed_limit_100 --train ttobench:NL_Intercity_VIRM6
   --trip-time 1541``: the whole command as a fresh subprocess (start-up, imports, the
   flat-out warm start, building and solving the NLP, the round trip, writing the
-  results), median of ``--runs`` after one untimed warm-up; the energy, Ipopt's
-  iterations and the build and solve times are read from its ``eco_summary.json``;
-* ``python -c "import casadi, pandas, typer"`` interleaved with it: the floor under any
-  command on the same machine load;
+  results), median of ``--runs`` after one untimed warm-up, in wall and in CPU time (user +
+  system of the subprocess: on a loaded machine the wall time measures the load); the
+  energy, Ipopt's iterations and the build and solve times are read from its
+  ``eco_summary.json``;
+* ``python -c "import casadi, numpy, typer"`` interleaved with it: the floor under any
+  command on the same machine load (the command imports no pandas);
+* with ``--compare TREE``: the same command with ``PYTHONPATH=TREE`` (another checkout,
+  such as main) interleaved run by run, for the ratio on the same load;
+* the CPU time of each phase (imports, the train and route, the flat-out run, building
+  the NLP, Ipopt and its iterations, the round trip, the rest), in a subprocess per
+  tree, interleaved, medians of ``--runs``;
 * the time-mode baseline, once: the same problem posed in time
   (``EcoSettings(independent="time", interval_s=2)``, the state of issue #17 before the
   distance mode), as a subprocess, for the ratio;
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -63,13 +71,89 @@ def _railocp() -> str:
     return str(script)
 
 
-def _run(cmd: list[str]) -> tuple[float, str]:
+def _run(cmd: list[str], tree: Path | None = None) -> tuple[float, str, float]:
+    """Wall time, standard output and CPU time (user + system) of a subprocess; ``tree``:
+    the checkout put first on its ``PYTHONPATH``."""
+    env = None if tree is None else os.environ | {"PYTHONPATH": str(tree)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    # run outside any checkout: ``python -c`` puts its working directory first on sys.path
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, stdin=subprocess.DEVNULL, env=env, cwd=tempfile.gettempdir()
+    )
     elapsed = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         sys.exit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}{proc.stdout}")
-    return elapsed, proc.stdout
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return elapsed, proc.stdout, cpu
+
+
+def _byte_compile(tree: Path | None) -> str:
+    """Byte-compile the rail_ocp that ``tree`` imports: with ``PYTHONDONTWRITEBYTECODE`` set
+    (as in this project's sessions) no ``__pycache__`` is ever written, and every run
+    compiles the package from source again (0.2 s of CPU under load), which an installed
+    package does not. Returns the package's folder."""
+    where = _run(
+        [sys.executable, "-c", "import rail_ocp, os; print(os.path.dirname(rail_ocp.__file__))"], tree
+    )
+    folder = where[1].strip().splitlines()[-1]
+    _run([sys.executable, "-m", "compileall", "-q", folder], tree)
+    return folder
+
+
+PHASES = f"""
+import json, time
+c0 = time.process_time()
+from rail_ocp.cli import _model
+from rail_ocp.ocp import eco
+import rail_ocp.ocp.transcription as tr
+cpu = {{"imports": time.process_time() - c0}}
+def timed(owner, name, key):
+    fn = getattr(owner, name)
+    def wrapper(*args, **kwargs):
+        c = time.process_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            cpu[key] = cpu.get(key, 0.0) + time.process_time() - c
+    setattr(owner, name, wrapper)
+timed(eco, "flat_out_run", "flat_out_run")
+timed(tr.Transcription, "__init__", "build")
+timed(tr.Transcription, "solve", "ipopt")
+timed(eco, "_round_trip", "round_trip")
+c = time.process_time()
+model = _model({ROUTE!r}, {TRAIN!r}, None, None, "point")
+cpu["model"] = time.process_time() - c
+c = time.process_time()
+s = eco.solve_eco(model, eco.EcoSettings(), trip_time_s={TRIP_S}).summary
+cpu["solve_eco"] = time.process_time() - c
+cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu[k] for k in ("flat_out_run", "build", "ipopt", "round_trip"))
+cpu["total"] = time.process_time()
+print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "energy_kWh": s["energy_kWh"]}}))
+"""
+
+
+def _phases(trees: list[Path | None], runs: int) -> list[dict]:
+    """The CPU time of each phase per tree (medians of ``runs``, interleaved)."""
+    samples: list[list[dict]] = [[] for _ in trees]
+    for _ in range(runs):
+        for n, tree in enumerate(trees):
+            samples[n].append(
+                json.loads(_run([sys.executable, "-c", PHASES], tree)[1].strip().splitlines()[-1])
+            )
+    out = []
+    for tree, rows in zip(trees, samples, strict=True):
+        keys = rows[0]["cpu_s"].keys()
+        out.append(
+            {
+                "tree": "this checkout" if tree is None else str(tree),
+                "cpu_median_s": {k: statistics.median(r["cpu_s"][k] for r in rows) for k in keys},
+                "ipopt_iterations": rows[0]["ipopt_iterations"],
+                "energy_kWh": rows[0]["energy_kWh"],
+            }
+        )
+    return out
 
 
 def _repeated_line(repeats: int) -> tuple[object, float]:
@@ -136,27 +220,64 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3, help="timed runs of the command")
     parser.add_argument("--skip-baseline", action="store_true", help="do not run the (slow) time mode")
     parser.add_argument("--out", type=Path, default=HERE / "results", help="directory for the JSON")
+    parser.add_argument("--compare", type=Path, default=None, help="another checkout to run interleaved")
     args = parser.parse_args()
+    trees: list[Path | None] = [None] if args.compare is None else [None, args.compare.resolve()]
 
     with tempfile.TemporaryDirectory() as tmp:
         eco_cmd = [_railocp(), "eco", "--route", ROUTE, "--train", TRAIN, "--trip-time", f"{TRIP_S:g}"]
         eco_cmd += ["--out", tmp, "-q"]
-        floor_cmd = [sys.executable, "-c", "import casadi, pandas, typer"]
-        _run(eco_cmd), _run(floor_cmd)  # warm-up, untimed
+        floor_cmd = [sys.executable, "-c", "import casadi, numpy, typer"]
+        for tree in trees:  # byte-compiled, then a warm-up, untimed
+            print(f"byte-compiled {_byte_compile(tree)}")
+            _run(eco_cmd, tree)
+        _run(floor_cmd)
         load_before = os.getloadavg()
-        eco_s, floor_s = [], []
+        eco_runs: list[list[tuple[float, float]]] = [[] for _ in trees]
+        floor_s, floor_cpu = [], []
         for _ in range(args.runs):
-            eco_s.append(_run(eco_cmd)[0])
-            floor_s.append(_run(floor_cmd)[0])
+            for n, tree in enumerate(trees):
+                wall, _, cpu = _run(eco_cmd, tree)
+                eco_runs[n].append((wall, cpu))
+            wall, _, cpu = _run(floor_cmd)
+            floor_s.append(wall)
+            floor_cpu.append(cpu)
         load_after = os.getloadavg()
         summary = json.loads((Path(tmp) / "eco_summary.json").read_text())
 
+    eco_s = [w for w, _ in eco_runs[0]]
+    eco_cpu = [c for _, c in eco_runs[0]]
     median = statistics.median(eco_s)
     print(f"railocp eco on {ROUTE} with {TRAIN} at {TRIP_S:g} s ({args.runs} runs):")
     print(
-        f"  whole command: median {median:.2f} s (min {min(eco_s):.2f} s; target {TARGET_S} s), "
-        f"import floor {statistics.median(floor_s):.2f} s; load {load_before[0]:.2f} -> {load_after[0]:.2f}"
+        f"  whole command: median {median:.2f} s wall, {statistics.median(eco_cpu):.2f} s CPU "
+        f"(min {min(eco_s):.2f} s; target {TARGET_S} s), import floor {statistics.median(floor_s):.2f} s wall, "
+        f"{statistics.median(floor_cpu):.2f} s CPU; load {load_before[0]:.2f} -> {load_after[0]:.2f}"
     )
+    compared = None
+    if args.compare is not None:
+        other_s = [w for w, _ in eco_runs[1]]
+        other_cpu = [c for _, c in eco_runs[1]]
+        compared = {
+            "tree": str(trees[1]),
+            "runs_s": other_s,
+            "runs_cpu_s": other_cpu,
+            "median_s": statistics.median(other_s),
+            "median_cpu_s": statistics.median(other_cpu),
+            "cpu_ratio": statistics.median(other_cpu) / statistics.median(eco_cpu),
+        }
+        print(
+            f"  {trees[1]}: median {compared['median_s']:.2f} s wall, {compared['median_cpu_s']:.2f} s CPU: "
+            f"{compared['cpu_ratio']:.2f} times this checkout's CPU"
+        )
+    phases = _phases(trees, args.runs)
+    for row in phases:
+        cpu = row["cpu_median_s"]
+        print(
+            f"  CPU by phase ({row['tree']}): "
+            + ", ".join(f"{k} {v:.3f} s" for k, v in cpu.items())
+            + f"; {row['ipopt_iterations']} iterations, {row['energy_kWh']:.6f} kWh"
+        )
     print(
         f"  {summary['energy_kWh']:.2f} kWh, Ipopt {summary['ipopt_status']} in {summary['ipopt_iterations']} "
         f"iterations, build {summary['build_time_s']:.2f} s, solve {summary['solve_time_s']:.2f} s, "
@@ -165,7 +286,7 @@ def main() -> None:
     )
     baseline = None
     if not args.skip_baseline:
-        wall, out = _run([sys.executable, "-c", BASELINE])
+        wall, out, _ = _run([sys.executable, "-c", BASELINE])
         baseline = json.loads(out.strip().splitlines()[-1]) | {"subprocess_wall_s": wall}
         print(
             f"  time-mode baseline (interval 2 s), once: {wall:.1f} s, {baseline['energy_kWh']:.2f} kWh, "
@@ -178,9 +299,15 @@ def main() -> None:
     record = {
         "command": " ".join(["railocp", *eco_cmd[1:-3]]),
         "runs_s": eco_s,
+        "runs_cpu_s": eco_cpu,
         "median_s": median,
+        "median_cpu_s": statistics.median(eco_cpu),
         "target_s": TARGET_S,
+        "import_floor": "import casadi, numpy, typer",
         "import_floor_median_s": statistics.median(floor_s),
+        "import_floor_median_cpu_s": statistics.median(floor_cpu),
+        "compared_with": compared,
+        "cpu_by_phase": phases,
         "summary": {
             k: summary[k]
             for k in (
