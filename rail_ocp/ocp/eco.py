@@ -25,6 +25,7 @@ The minimum-time problem (:func:`minimum_time_problem`) has the same constraints
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import math
@@ -38,6 +39,7 @@ import numpy as np
 from pydantic import Field
 
 from rail_ocp.errors import SettingsError
+from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.limits import adhesion_limit, train_limits
@@ -59,6 +61,8 @@ __all__ = [
     "minimum_time_problem",
     "solve_eco",
     "speed_limit_expr",
+    "trajectory_columns",
+    "trajectory_table",
 ]
 
 log = logging.getLogger(__name__)
@@ -375,7 +379,7 @@ def flat_out_run(model: TrainModel, limit_width_m: float, points: int = 20000) -
     length = float(sum(v.length_m for v in veh))
     sym = ca.SX.sym("s")
     lim_fn = ca.Function("lim", [sym], [speed_limit_expr(route.speed_limits_mps, length, sym, limit_width_m)])
-    v_lim = np.array(lim_fn(s)).ravel()
+    v_lim = call_along(lim_fn, [s])[0]
     mass = train.mass_kg
     power_W = np.inf if train.power_max_W is None else train.power_max_W
 
@@ -468,12 +472,21 @@ def _guess_on_grid(tr: Any, warm: Solution, duration_s: float) -> np.ndarray:
 # ---------------------------------------------------------------------- solving
 @dataclass
 class EcoResult:
-    """The optimum, its round trip and its summary."""
+    """The optimum, its round trip and its summary; ``columns``: the ``eco.csv`` table of
+    the round trip (:func:`trajectory_columns`), ``frame``: the same as a DataFrame (pandas
+    is imported only when it is asked for)."""
 
     nlp: Solution
     roundtrip: Solution
     summary: dict[str, Any]
-    frame: Any
+    columns: dict[str, np.ndarray]
+
+    @functools.cached_property
+    def frame(self) -> Any:
+        """The ``eco.csv`` table as a pandas DataFrame."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
 
 
 def graded_lengths(
@@ -651,9 +664,14 @@ def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
 
 
 def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) -> Any:
-    """The ``eco.csv`` table of a trajectory (one row per sample of ``sol``)."""
+    """The ``eco.csv`` table of a trajectory (one row per sample of ``sol``), a DataFrame."""
     import pandas as pd
 
+    return pd.DataFrame(trajectory_columns(model, sol, settings))
+
+
+def trajectory_columns(model: TrainModel, sol: Solution, settings: EcoSettings) -> dict[str, np.ndarray]:
+    """The columns of :func:`trajectory_table`, as NumPy arrays."""
     brake = np.zeros_like(sol.time_s) if sol.brake_N is None else np.asarray(sol.brake_N)
     f = np.array(_flows(model, settings).map(len(sol.time_s))(sol.states[: model.nx], sol.voltage_V, brake))
     drawn, regen, _, _, _, force, limit, speed, front = f
@@ -666,22 +684,19 @@ def trajectory_table(model: TrainModel, sol: Solution, settings: EcoSettings) ->
     else:
         regen_N = np.zeros_like(brake)
     energy_J = np.concatenate([[0.0], np.cumsum(0.5 * (net_W[1:] + net_W[:-1]) * np.diff(sol.time_s))])
-    return pd.DataFrame(
-        {
-            "time_s": sol.time_s,
-            "position_m": front,
-            "speed_mps": speed,
-            "speed_limit_mps": limit,
-            "electric_force_N": force - regen_N,
-            "friction_brake_force_N": brake - regen_N,
-            "power_W": net_W,
-            "energy_kWh": energy_J / J_PER_KWH,
-        }
-        | {
-            f"coupler_{name}_N": row
-            for name, row in zip(model.coupler_names, _coupler_rows(model, sol), strict=True)
-        }
-    )
+    return {
+        "time_s": np.asarray(sol.time_s, dtype=float),
+        "position_m": front,
+        "speed_mps": speed,
+        "speed_limit_mps": limit,
+        "electric_force_N": force - regen_N,
+        "friction_brake_force_N": brake - regen_N,
+        "power_W": net_W,
+        "energy_kWh": energy_J / J_PER_KWH,
+    } | {
+        f"coupler_{name}_N": row
+        for name, row in zip(model.coupler_names, _coupler_rows(model, sol), strict=True)
+    }
 
 
 def _coupler_rows(model: TrainModel, sol: Solution) -> np.ndarray:
@@ -993,12 +1008,12 @@ def solve_eco(
         summary["wall_time_s"] = time.perf_counter() - t_start
     elif limit_N is not None:
         summary["coupler_limit"] = {"binds": False}
-    frame = trajectory_table(model, rt, settings)
-    frame["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
+    columns = trajectory_columns(model, rt, settings)
+    columns["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     # between its collocation points the NLP does not see the couplers oscillate (about
     # 1.5 Hz for the class 232's wagons, against intervals of seconds): the replay's peak
     summary["roundtrip"]["max_coupler_force_N"] = peak_coupler_force_N(model, rt)
-    return EcoResult(nlp, rt, summary, frame)
+    return EcoResult(nlp, rt, summary, columns)
 
 
 COUPLER_BINDS = 0.999
