@@ -377,7 +377,8 @@ def test_eco_sweep_equals_serial_solve_eco_runs(eco_swept, short_line, client):
         flat = flatten_summary({k: ref.summary[k] for k in ECO_FIGURES})
         assert flat  # the figures compared are the summary's, flattened as the row's
         for key, value in flat.items():
-            assert row[key] == value, key
+            # a figure the run has not (None: no couplers) is a missing value in the table
+            assert row[key] == value or (value is None and pd.isna(row[key])), key
         assert row["trip_time_s"] <= row["trip_time"] * (1 + 1e-8)
         saved = pd.read_json(out / "runs" / row["id"] / "summary.json", typ="series")
         assert saved["summary"]["energy_kWh"] == ref.summary["energy_kWh"]
