@@ -460,23 +460,46 @@ def graded_lengths(
     head = half if start else half[:0]
     tail = half[::-1] if end else half[:0]
     middle_m = length_m - head.sum() - tail.sum()
-    if middle_m < interval_m:  # too short to grade
+    if middle_m <= 0.0:  # too short to grade
         n = max(int(np.ceil(length_m / interval_m)), 1)
         return np.full(n, length_m / n)
-    n = int(np.ceil(middle_m / interval_m))
+    n = max(int(np.ceil(middle_m / interval_m)), 1)
     return np.concatenate([head, np.full(n, middle_m / n), tail])
+
+
+TRACK_NODE_GAP = 0.05
+"""Nodes at gradient and curvature changes are pinned no closer than this fraction of the
+nominal interval to another node (closer changes share the interval)."""
+
+
+def _track_changes_m(ocp: TrainOcp) -> list[float]:
+    """Chainages where the gradient or the curvature's law changes (the steps of the
+    route's piecewise profiles, each smoothed over ``Route.smoothing_length_m`` around
+    it), for a train of one body (where they are felt); none for a longer model."""
+    model = ocp.model
+    if len(model.train.bodies) != 1:
+        return []
+    route = model.route
+    points = {p for p, _ in route.gradients} | {c[0] for c in route.curvatures}
+    return sorted(points - {0.0})
 
 
 def _grid_at_limits(
     ocp: TrainOcp, front_m: np.ndarray, sigma_m: np.ndarray, interval_m: float, levels: int
 ) -> tuple[np.ndarray, list[int], list[float]]:
     """A grid along sigma with a node where the front reaches each change of the speed
-    limit (a lower limit's start; a higher limit's start plus the train's length), placed
-    by the warm start's sigma there and pinned by an event (each segment has its own
-    length factor): the limit is then constant within every segment, and the constraint
-    at the node holds at the very chainage. Changes within ``2 interval_m`` of the ends or
-    of the previous node are left to the smoothed limit. The intervals' lengths, the
-    nodes (in intervals from the start) and their chainages."""
+    limit (a lower limit's start; a higher limit's start plus the train's length) and
+    where the train reaches each change of gradient or curvature, placed by the warm
+    start's sigma there and pinned by an event (each segment has its own length factor):
+    the limit and the track's profile are then smooth within every interval (collocation
+    across a step of the gradient integrates it at the Radau points only: on
+    ``CH_Stadelhofen_Altstetten``, whose gradient changes every 10 m in places, that cost
+    up to 8e-4 of the energy per 97 m interval), and the constraint at a limit's node
+    holds at the very chainage. Limit changes within ``2 interval_m`` of the ends or of
+    the previous limit node are left to the smoothed limit; track changes within the
+    graded stretches at the ends, or within :data:`TRACK_NODE_GAP` ``interval_m`` of
+    another node, are left inside an interval. The intervals' lengths, the nodes (in
+    intervals from the start) and their chainages."""
     train, route = ocp.model.train, ocp.model.route
     length = float(sum(v.length_m for v in train.vehicles))
     pieces = sorted(route.speed_limits_mps)
@@ -485,19 +508,29 @@ def _grid_at_limits(
         for (_, before), (start, after) in itertools.pairwise(pieces)
         if after != before
     ]
-    cuts, chainages = [], []
+    total = float(sigma_m[-1])
+    cuts: list[tuple[float, float]] = []
     for c in sorted(changes):
         at = float(np.interp(c, front_m, sigma_m))
-        last = cuts[-1] if cuts else 0.0
-        if at - last >= 2.0 * interval_m and sigma_m[-1] - at >= 2.0 * interval_m:
-            cuts.append(at)
-            chainages.append(c)
-    bounds = [0.0, *cuts, float(sigma_m[-1])]
+        last = cuts[-1][0] if cuts else 0.0
+        if at - last >= 2.0 * interval_m and total - at >= 2.0 * interval_m:
+            cuts.append((at, c))
+    graded_m = 2.0 * interval_m * (1.0 - 0.5**levels)  # the halved intervals at each end
+    gap = TRACK_NODE_GAP * interval_m
+    for c in _track_changes_m(ocp):
+        at = float(np.interp(c, front_m, sigma_m))
+        if not graded_m + gap <= at <= total - graded_m - gap:
+            continue
+        if all(abs(at - other) >= gap for other, _ in cuts):
+            cuts.append((at, c))
+    cuts.sort()
+    bounds = [0.0, *(at for at, _ in cuts), total]
+    # the ends graded towards the stops, every stretch between two nodes in equal intervals
     parts, nodes = [], []
     for n, (a, b) in enumerate(itertools.pairwise(bounds)):
         parts.append(graded_lengths(b - a, interval_m, levels, start=n == 0, end=n == len(bounds) - 2))
         nodes.append(sum(len(p) for p in parts))
-    return np.concatenate(parts), nodes[:-1], chainages
+    return np.concatenate(parts), nodes[:-1], [c for _, c in cuts]
 
 
 def _pin_passing(
@@ -536,7 +569,11 @@ def _solve(
     nominal_s: float,
     settings: EcoSettings,
     passing: Sequence[PassingPoint] = (),
+    grid: tuple[np.ndarray, list[int], list[float]] | None = None,
 ) -> tuple[Any, NlpResult]:
+    """Transcribe ``ocp`` on its grid and solve it from ``warm``. In distance mode
+    ``grid`` (the intervals' lengths, the pinned nodes and their chainages, as
+    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``."""
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
@@ -546,7 +583,10 @@ def _solve(
         length_m = float(sigma[-1])
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
         front = np.asarray(warm.positions_m[ocp.model.train.front_index])
-        lengths, nodes, chainages = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+        if grid is None:
+            grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+        lengths, nodes, chainages = grid
+        tr_grid = grid
         for node, chainage in zip(nodes, chainages, strict=True):
             ocp.at_position(chainage, after_intervals=node, body=ocp.model.train.front_index)
         n = len(lengths)
@@ -555,6 +595,7 @@ def _solve(
         tr = transcribe(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
+        tr.grid = tr_grid
         w0 = _guess_along(tr, warm, settings.rest_speed_mps)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
@@ -712,19 +753,13 @@ def _control_cells_s(tr: Any, res: NlpResult) -> np.ndarray:
     return np.concatenate([[0.0], (cols[idx] @ lagrange).ravel()])
 
 
-def _replay(
+def _replay_cells(
     model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
-) -> tuple[Solution, np.ndarray]:
-    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
-    call, with the net energy drawn as a quadrature: the trajectory,
-    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
-    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
-    they are stretches of sigma (each collocation point's quadrature weight times its
-    interval's length), and the replay integrates the train's equations along sigma
-    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
-    every control acts where the NLP put it along the track, not when: a replay in time
-    drifts from the NLP's positions by the collocation error and holds a control a few
-    metres too long or short."""
+) -> tuple[ca.Function, np.ndarray, np.ndarray, Any]:
+    """The replay's pieces: a function ``step(x0, p)`` that integrates one control cell
+    (:data:`SAMPLES_PER_CELL` samples of ``[x, net energy J(, time s)]``), the parameters of
+    every cell (columns), the cells' bounds (time, or sigma in distance mode) and the
+    voltage offset (a function of the state, or None)."""
     from rail_ocp.simulate.integrate import resolved
 
     settings = resolved(output or IntegratorSettings(), model)
@@ -777,18 +812,37 @@ def _replay(
     volts = _column_controls(tr, res.voltage_V)[1:]
     brake = np.zeros(n_cells) if nlp.brake_N is None else nlp.brake_N[1:]
     params = np.vstack([np.repeat(model.p0[:, None], n_cells, axis=1), volts, brake, np.diff(cells)])
+    return step, params, cells, offset_fn
+
+
+def _replay(
+    model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
+) -> tuple[Solution, np.ndarray]:
+    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
+    call, with the net energy drawn as a quadrature: the trajectory,
+    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
+    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
+    they are stretches of sigma (each collocation point's quadrature weight times its
+    interval's length), and the replay integrates the train's equations along sigma
+    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
+    every control acts where the NLP put it along the track, not when: a replay in time
+    drifts from the NLP's positions by the collocation error and holds a control a few
+    metres too long or short."""
+    step, params, cells, offset_fn = _replay_cells(model, tr, res, nlp, output)
+    nx, along, n_cells = model.nx, tr.distance, params.shape[1]
     try:
         _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), [0.0] * (1 + along)), params)
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed in the round trip: {str(exc).splitlines()[-1]}") from None
     samples = np.array(samples).reshape(nx + 1 + along, -1, order="F")
+    frac = np.arange(1, SAMPLES_PER_CELL + 1) / SAMPLES_PER_CELL
     grid = samples[-1] if along else (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
-    volts, brake = np.repeat(volts, SAMPLES_PER_CELL), np.repeat(brake, SAMPLES_PER_CELL)
+    volts = np.repeat(params[-3], SAMPLES_PER_CELL)
+    brake = np.repeat(params[-2], SAMPLES_PER_CELL)
     if offset_fn is not None:
         volts = volts + np.array(offset_fn.map(volts.size)(samples[:nx])).ravel()
-    out = {"xf": samples[:nx], "qf": samples[nx]}
-    x = np.hstack([model.initial_state()[:, None], np.array(out["xf"])])
-    energy_J = np.concatenate([[0.0], np.array(out["qf"]).ravel()])
+    x = np.hstack([model.initial_state()[:, None], samples[:nx]])
+    energy_J = np.concatenate([[0.0], samples[nx]])
     sol = Solution(
         model,
         "forward",
@@ -802,6 +856,44 @@ def _replay(
         None if nlp.brake_N is None else np.concatenate([brake[:1], brake]),
     )
     return sol, energy_J
+
+
+def interval_defects(
+    model: TrainModel,
+    tr: Any,
+    res: NlpResult,
+    nlp: Solution,
+    weights_s: np.ndarray,
+    net_W: np.ndarray,
+    output: IntegratorSettings | None = None,
+) -> dict[str, np.ndarray]:
+    """The NLP's own error per interval: each interval integrated by CVODES from the
+    NLP's state at its start with the NLP's controls (as the round trip holds them), less
+    the NLP's state, time and net energy (its quadrature) at the interval's end. Keys
+    ``time_s``, ``energy_J``, ``speed_mps``, ``position_m`` (the reference body), one
+    value per interval. In distance mode only."""
+    step, params, _, _ = _replay_cells(model, tr, res, nlp, output)
+    d, nx, n = tr.d, model.nx, tr.n_int
+    x0 = ca.MX.sym("x0", step.size1_in(0))
+    pk = ca.MX.sym("pk", params.shape[0], d)
+    x = x0
+    for j in range(d):
+        x = step(x, pk[:, j])[0]
+    interval = ca.Function("interval", [x0, pk], [x])
+    energy_J = np.concatenate([[0.0], np.cumsum(weights_s[1:] * net_W[1:])])
+    starts = np.arange(n) * d
+    begin = np.vstack([res.states[:nx, starts], energy_J[starts], nlp.time_s[starts]])
+    try:  # the cells of interval k are the columns k d ... k d + d - 1 of params
+        end = np.array(interval.map(n)(begin, params))
+    except RuntimeError as exc:
+        raise SimulationError(f"CVODES failed in the defect check: {str(exc).splitlines()[-1]}") from None
+    ends = starts + d
+    return {
+        "time_s": end[-1] - nlp.time_s[ends],
+        "energy_J": end[nx] - energy_J[ends],
+        "speed_mps": end[tr.problem.speed_index] - res.states[tr.problem.speed_index, ends],
+        "position_m": end[0] - res.states[0, ends],
+    }
 
 
 def _at_position(sol: Solution, values: np.ndarray, position_m: float) -> tuple[float, float]:
