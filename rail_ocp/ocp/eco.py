@@ -110,6 +110,13 @@ class EcoSettings:
     limit_width_m
         Width of the smoothed steps of the speed limit (each completed before a lower limit
         begins, begun after the train has passed a higher one's start).
+    defect_tolerance
+        In distance mode, an interval whose own error (:func:`interval_defects`: CVODES on
+        the NLP's controls from the NLP's state at its start) exceeds this fraction of the
+        run's net energy in energy, of its time in time, or of the top speed limit in
+        speed, is halved and the problem solved again from the optimum.
+    refinement_rounds
+        At most this many such rounds.
     ipopt
         Ipopt's settings.
     """
@@ -123,6 +130,8 @@ class EcoSettings:
     controls: Literal["pointwise", "piecewise_constant"] = "pointwise"
     end_refinement: Annotated[int, Field(ge=0, le=10)] = 5
     limit_width_m: PositiveFloat = 20.0
+    defect_tolerance: PositiveFloat = 2e-5
+    refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
@@ -921,19 +930,32 @@ def _round_trip(
     net_W: np.ndarray,
     output: IntegratorSettings | None,
 ) -> tuple[Solution, dict[str, Any], np.ndarray]:
-    """The replay (:func:`_replay`) compared with the NLP where the finish body is
-    :data:`ROUNDTRIP_SHORT_M` before the finish: arrival times, and net energies (the
-    replay's quadrature, the NLP's own quadrature summed per cell)."""
+    """The replay (:func:`_replay`) compared with the NLP at the last node of the NLP's
+    grid at least :data:`ROUNDTRIP_SHORT_M` before the finish: arrival times, and net
+    energies (the replay's quadrature, the NLP's own quadrature up to that node).
+
+    Only at a node is the NLP's cumulative quadrature the energy up to a known point: its
+    sum up to a Radau point inside an interval counts that point's whole weight (the
+    cell of the replay, which ends beyond the point). Interpolated between the columns it
+    was off by up to a cell's energy: 0.2 % of the net on ``CH_Stadelhofen_Altstetten``
+    with the KISS, braking at 5 MW into the finish."""
     rt, energy_J = _replay(model, tr, res, nlp, output)
-    _, finish_m = finish_point(model)
-    start_m = float(nlp.positions_m[finish_point(model)[0]][0])
-    short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - start_m)
-    reached_m = float(np.max(rt.positions_m[finish_point(model)[0]]))
+    body, finish_m = finish_point(model)
+    pos_nlp = np.asarray(nlp.positions_m[body])
+    short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - float(pos_nlp[0]))
+    reached_m = float(np.max(rt.positions_m[body]))
     # a replay that stops short of that point is compared where it stopped, and says so
     at = min(finish_m - short_m, reached_m - 1e-6)
-    short_m = finish_m - at
-    t_rt, e_rt = _at_position(rt, energy_J, at)
-    t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
+    node = np.arange(tr.d, pos_nlp.size, tr.d)
+    node = node[pos_nlp[node] <= at]
+    if node.size == 0:
+        raise SimulationError(
+            f"the round trip did not reach the NLP's first node (it stopped at {reached_m:.1f} m)"
+        )
+    col = int(node[-1])
+    short_m = finish_m - float(pos_nlp[col])
+    t_rt, e_rt = _at_position(rt, energy_J, float(pos_nlp[col]))
+    t_nlp, e_nlp = float(nlp.time_s[col]), float(np.sum(weights_s[: col + 1] * net_W[: col + 1]))
     return (
         rt,
         {
@@ -948,6 +970,67 @@ def _round_trip(
         },
         energy_J,
     )
+
+
+def _refine(
+    model: TrainModel,
+    tr: Any,
+    res: NlpResult,
+    declare: Any,
+    settings: EcoSettings,
+    passing: Sequence[PassingPoint],
+    output: IntegratorSettings | None,
+) -> tuple[Any, NlpResult, list[dict[str, Any]]]:
+    """Mesh refinement by the NLP's own error: the intervals whose defect
+    (:func:`interval_defects`) exceeds :attr:`EcoSettings.defect_tolerance` are halved
+    (the pinned nodes stay where they are), and ``declare()`` is solved again on the new
+    grid from the optimum, at most :attr:`EcoSettings.refinement_rounds` times. Where a
+    control switches inside an interval (the brake coming on, the acceleration limit
+    taking over from the power limit) the collocation polynomial cannot follow the kink,
+    and those intervals carried most of the round trip's error. The last solution and one
+    record per round: intervals, how many were halved, the largest defects, iterations."""
+    rounds: list[dict[str, Any]] = []
+    v_unit = max(lim for _, lim in model.route.speed_limits_mps)
+    for _ in range(settings.refinement_rounds + 1):
+        nlp = _nlp_solution(model, tr, res)
+        weights_s = _quadrature_weights_s(tr, res, tr.problem)
+        brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+        f = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+        net_W = f[0] - f[1]
+        defect = interval_defects(model, tr, res, nlp, weights_s, net_W, output)
+        energy_J = max(abs(float(weights_s @ net_W)), 1.0)
+        rel = np.max(
+            np.abs(
+                [
+                    defect["energy_J"] / energy_J,
+                    defect["time_s"] / float(nlp.time_s[-1]),
+                    defect["speed_mps"] / v_unit,
+                ]
+            ),
+            axis=0,
+        )
+        bad = rel > settings.defect_tolerance
+        record = {
+            "intervals": tr.n_int,
+            "ipopt_iterations": res.iterations,
+            "build_time_s": tr.build_time_s if rounds else 0.0,
+            "solve_time_s": tr.solve_time_s if rounds else 0.0,
+            "largest_defect": float(rel.max()),
+            "energy_defect_sum": float(defect["energy_J"].sum() / energy_J),
+            "halved": int(bad.sum()),
+        }
+        rounds.append(record)
+        if not bad.any() or len(rounds) > settings.refinement_rounds:
+            record["halved"] = 0
+            break
+        factor = np.where(bad, 2, 1)
+        _, nodes, chainages = tr.grid
+        actual = tr.h_k * res.time_factors[tr.interval_factor_index]
+        first = np.concatenate([[0], np.cumsum(factor)])
+        grid = (np.repeat(actual / factor, factor), [int(first[k]) for k in nodes], chainages)
+        nominal_s = float(res.time_s[-1])
+        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid)
+    return tr, res, rounds
 
 
 def solve_eco(
@@ -1007,6 +1090,19 @@ def solve_eco(
         tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings, passing)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
+
+        def declare() -> TrainOcp:
+            return eco_problem(model, trip_time_s, settings, scale_J, earliest_arrival_s)
+    else:
+
+        def declare() -> TrainOcp:
+            return minimum_time_problem(model, settings, t_guess)
+
+    if tr.distance:
+        tr, res, rounds = _refine(model, tr, res, declare, settings, passing, output)
+        build_s += sum(r["build_time_s"] for r in rounds)
+        solve_s += sum(r["solve_time_s"] for r in rounds)
+        summary["refinement"] = rounds
     nlp = _nlp_solution(model, tr, res)
     weights_s = _quadrature_weights_s(tr, res, tr.problem)
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
