@@ -1023,7 +1023,11 @@ def _refine(
         if not bad.any() or len(rounds) > settings.refinement_rounds:
             record["halved"] = 0
             break
-        factor = np.where(bad, 2, 1)
+        # an interval's defect falls at least with its length squared where the solution is
+        # smooth, with its length across a switch of the controls: split by the square root
+        # of the excess, at least in two, at most in eight
+        excess = np.maximum(rel / settings.defect_tolerance, 1.0)
+        factor = np.where(bad, np.clip(2 ** np.ceil(0.5 * np.log2(excess)), 2, 8), 1).astype(int)
         _, nodes, chainages = tr.grid
         actual = tr.h_k * res.time_factors[tr.interval_factor_index]
         first = np.concatenate([[0], np.cumsum(factor)])
