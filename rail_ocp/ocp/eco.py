@@ -494,7 +494,12 @@ def _track_changes_m(ocp: TrainOcp) -> list[float]:
 
 
 def _grid_at_limits(
-    ocp: TrainOcp, front_m: np.ndarray, sigma_m: np.ndarray, interval_m: float, levels: int
+    ocp: TrainOcp,
+    front_m: np.ndarray,
+    sigma_m: np.ndarray,
+    interval_m: float,
+    levels: int,
+    passing_m: Sequence[float] = (),
 ) -> tuple[np.ndarray, list[int], list[float]]:
     """A grid along sigma with a node where the front reaches each change of the speed
     limit (a lower limit's start; a higher limit's start plus the train's length) and
@@ -504,7 +509,8 @@ def _grid_at_limits(
     across a step of the gradient integrates it at the Radau points only: on
     ``CH_Stadelhofen_Altstetten``, whose gradient changes every 10 m in places, that cost
     up to 8e-4 of the energy per 97 m interval), and the constraint at a limit's node
-    holds at the very chainage. Limit changes within ``2 interval_m`` of the ends or of
+    holds at the very chainage. The front's timing points (``passing_m``) get a node
+    each, first, whatever their distance to the others. Limit changes within ``2 interval_m`` of the ends or of
     the previous limit node are left to the smoothed limit; track changes within the
     graded stretches at the ends, or within :data:`TRACK_NODE_GAP` ``interval_m`` of
     another node, are left inside an interval. The intervals' lengths, the nodes (in
@@ -518,14 +524,16 @@ def _grid_at_limits(
         if after != before
     ]
     total = float(sigma_m[-1])
-    cuts: list[tuple[float, float]] = []
+    gap = TRACK_NODE_GAP * interval_m
+    cuts = [(float(np.interp(c, front_m, sigma_m)), float(c)) for c in passing_m]
+    last = 0.0
     for c in sorted(changes):
         at = float(np.interp(c, front_m, sigma_m))
-        last = cuts[-1][0] if cuts else 0.0
-        if at - last >= 2.0 * interval_m and total - at >= 2.0 * interval_m:
+        clear = all(abs(at - other) >= gap for other, _ in cuts)
+        if clear and at - last >= 2.0 * interval_m and total - at >= 2.0 * interval_m:
             cuts.append((at, c))
+            last = at
     graded_m = 2.0 * interval_m * (1.0 - 0.5**levels)  # the halved intervals at each end
-    gap = TRACK_NODE_GAP * interval_m
     for c in _track_changes_m(ocp):
         at = float(np.interp(c, front_m, sigma_m))
         if not graded_m + gap <= at <= total - graded_m - gap:
@@ -593,14 +601,19 @@ def _solve(
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
         front = np.asarray(warm.positions_m[ocp.model.train.front_index])
         if grid is None:
-            grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+            passing_m = [p.position_m for p in passing]
+            grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement, passing_m)
         lengths, nodes, chainages = grid
         tr_grid = grid
+        # the timing points' nodes carry their windows
+        windows = {float(p.position_m): (p.time_window_s, p.speed_mps) for p in passing}
+        front_index = ocp.model.train.front_index
         for node, chainage in zip(nodes, chainages, strict=True):
-            ocp.at_position(chainage, after_intervals=node, body=ocp.model.train.front_index)
+            time_s, speed_mps = windows.get(chainage, (None, None))
+            ocp.at_position(
+                chainage, after_intervals=node, time_s=time_s, speed_mps=speed_mps, body=front_index
+            )
         n = len(lengths)
-        nodes = np.concatenate([[0.0], np.cumsum(lengths)])
-        ocp = _pin_passing(ocp, passing, nodes, _sigma_m(warm, settings.rest_speed_mps), warm)
         tr = transcribe(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
