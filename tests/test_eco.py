@@ -305,7 +305,9 @@ def test_doubling_the_intervals_changes_the_energy_by_less_than_0_05_percent(lev
         eco.EcoSettings(interval_m=0.5 * LINE_M / SETTINGS.min_intervals),
         trip_time_s=1.2 * minimum.summary["minimum_time_s"],
     )
-    assert finer.summary["nlp_intervals"] >= 2 * optimum.summary["nlp_intervals"] - 25  # ends graded alike
+    # the planned grids (before the refinement by the defect) double, the ends graded alike
+    planned = [run.summary["refinement"][0]["intervals"] for run in (finer, optimum)]
+    assert planned[0] >= 2 * planned[1] - 25
     assert finer.summary["energy_kWh"] == pytest.approx(optimum.summary["energy_kWh"], rel=5e-4)
 
 
