@@ -116,7 +116,8 @@ class EcoSettings:
         run's net energy in energy, of its time in time, or of the top speed limit in
         speed, is halved and the problem solved again from the optimum.
     refinement_rounds
-        At most this many such rounds.
+        At most this many such rounds (trains of one body only: with couplers, the
+        intervals do not resolve the wagons' oscillations, and the NLP is far costlier).
     ipopt
         Ipopt's settings.
     """
@@ -1115,7 +1116,7 @@ def solve_eco(
         def declare() -> TrainOcp:
             return minimum_time_problem(model, settings, t_guess)
 
-    if tr.distance:
+    if tr.distance and len(model.train.bodies) == 1:
         tr, res, rounds = _refine(model, tr, res, declare, settings, passing, output)
         build_s += sum(r["build_time_s"] for r in rounds)
         solve_s += sum(r["solve_time_s"] for r in rounds)
