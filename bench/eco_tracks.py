@@ -13,7 +13,6 @@ run keeps what it measured.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import time
 import traceback
@@ -25,11 +24,10 @@ TRAINS = ("CH_Stadler_FLIRT_TPF", "CH_Stadler_KISS_SBB", "CN_Beijing_Subway", "N
 
 
 def _tracks() -> list[tuple[str, float]]:
-    from rail_ocp.scenario.ttobench import ttobench_dir
+    from rail_ocp.scenario.loader import load_route
+    from rail_ocp.scenario.ttobench import known_ttobench
 
-    with (ttobench_dir() / "tracks.csv").open() as fh:
-        rows = [(r["ID"], float(r["Length [m]"])) for r in csv.DictReader(fh)]
-    return sorted(rows, key=lambda r: r[1])
+    return sorted(((t, load_route(f"ttobench:{t}").length_m) for t in known_ttobench()), key=lambda r: r[1])
 
 
 def _pair(track: str, train: str) -> dict[str, object]:

@@ -12,7 +12,6 @@ subway on the first 5 km of ``CN_Songjiazhuang_Yizhuang``.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 
 import numpy as np
@@ -22,7 +21,7 @@ from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.ocp import eco
 from rail_ocp.scenario.consist import load_consist
 from rail_ocp.scenario.loader import load_route
-from rail_ocp.scenario.ttobench import ttobench_dir
+from rail_ocp.scenario.ttobench import known_ttobench
 
 TOLERANCE = 1e-3  # the 0.1 %, in arrival time and in energy
 TRAINS = ("CH_Stadler_FLIRT_TPF", "CH_Stadler_KISS_SBB", "CN_Beijing_Subway", "NL_Intercity_VIRM6")
@@ -77,13 +76,8 @@ def test_the_grid_has_a_node_at_every_gradient_change_away_from_the_stops():
     assert np.allclose(node_sigma, np.interp(chainages, front, sigma), atol=1e-6)
 
 
-def _tracks() -> list[str]:
-    with (ttobench_dir() / "tracks.csv").open() as fh:
-        return [row["ID"] for row in csv.DictReader(fh)]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("train", TRAINS)
-@pytest.mark.parametrize("track", _tracks())
+@pytest.mark.parametrize("track", known_ttobench())
 def test_every_ttobench_track_and_train_round_trips_to_0_1_percent(track, train):
     _assert_round_trip(eco.solve_eco(_model(track, train), eco.EcoSettings(), time_reserve=0.1))
