@@ -123,6 +123,14 @@ class EcoSettings:
     couplers_limited
         Whether a coupler limit applies at all (``False``: the run a binding limit is
         compared with).
+    defect_tolerance
+        In distance mode, an interval whose own error (:func:`interval_defects`: CVODES on
+        the NLP's controls from the NLP's state at its start) exceeds this fraction of the
+        run's net energy in energy, of its time in time, or of the top speed limit in
+        speed, is halved and the problem solved again from the optimum.
+    refinement_rounds
+        At most this many such rounds (trains of one body only: with couplers, the
+        intervals do not resolve the wagons' oscillations, and the NLP is far costlier).
     ipopt
         Ipopt's settings.
     """
@@ -138,6 +146,8 @@ class EcoSettings:
     limit_width_m: PositiveFloat = 20.0
     max_coupler_force_N: PositiveFloat | None = None
     couplers_limited: bool = True
+    defect_tolerance: PositiveFloat = 2e-5
+    refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
@@ -499,23 +509,52 @@ def graded_lengths(
     head = half if start else half[:0]
     tail = half[::-1] if end else half[:0]
     middle_m = length_m - head.sum() - tail.sum()
-    if middle_m < interval_m:  # too short to grade
+    if middle_m <= 0.0:  # too short to grade
         n = max(int(np.ceil(length_m / interval_m)), 1)
         return np.full(n, length_m / n)
-    n = int(np.ceil(middle_m / interval_m))
+    n = max(int(np.ceil(middle_m / interval_m)), 1)
     return np.concatenate([head, np.full(n, middle_m / n), tail])
 
 
+TRACK_NODE_GAP = 0.05
+"""Nodes at gradient and curvature changes are pinned no closer than this fraction of the
+nominal interval to another node (closer changes share the interval)."""
+
+
+def _track_changes_m(ocp: TrainOcp) -> list[float]:
+    """Chainages where the gradient or the curvature's law changes (the steps of the
+    route's piecewise profiles, each smoothed over ``Route.smoothing_length_m`` around
+    it), for a train of one body (where they are felt); none for a longer model."""
+    model = ocp.model
+    if len(model.train.bodies) != 1:
+        return []
+    route = model.route
+    points = {p for p, _ in route.gradients} | {c[0] for c in route.curvatures}
+    return sorted(points - {0.0})
+
+
 def _grid_at_limits(
-    ocp: TrainOcp, front_m: np.ndarray, sigma_m: np.ndarray, interval_m: float, levels: int
+    ocp: TrainOcp,
+    front_m: np.ndarray,
+    sigma_m: np.ndarray,
+    interval_m: float,
+    levels: int,
+    passing_m: Sequence[float] = (),
 ) -> tuple[np.ndarray, list[int], list[float]]:
     """A grid along sigma with a node where the front reaches each change of the speed
-    limit (a lower limit's start; a higher limit's start plus the train's length), placed
-    by the warm start's sigma there and pinned by an event (each segment has its own
-    length factor): the limit is then constant within every segment, and the constraint
-    at the node holds at the very chainage. Changes within ``2 interval_m`` of the ends or
-    of the previous node are left to the smoothed limit. The intervals' lengths, the
-    nodes (in intervals from the start) and their chainages."""
+    limit (a lower limit's start; a higher limit's start plus the train's length) and
+    where the train reaches each change of gradient or curvature, placed by the warm
+    start's sigma there and pinned by an event (each segment has its own length factor):
+    the limit and the track's profile are then smooth within every interval (collocation
+    across a step of the gradient integrates it at the Radau points only: on
+    ``CH_Stadelhofen_Altstetten``, whose gradient changes every 10 m in places, that cost
+    up to 8e-4 of the energy per 97 m interval), and the constraint at a limit's node
+    holds at the very chainage. The front's timing points (``passing_m``) get a node
+    each, first, whatever their distance to the others. Limit changes within ``2 interval_m`` of the ends or of
+    the previous limit node are left to the smoothed limit; track changes within the
+    graded stretches at the ends, or within :data:`TRACK_NODE_GAP` ``interval_m`` of
+    another node, are left inside an interval. The intervals' lengths, the nodes (in
+    intervals from the start) and their chainages."""
     train, route = ocp.model.train, ocp.model.route
     length = float(sum(v.length_m for v in train.vehicles))
     pieces = sorted(route.speed_limits_mps)
@@ -524,19 +563,31 @@ def _grid_at_limits(
         for (_, before), (start, after) in itertools.pairwise(pieces)
         if after != before
     ]
-    cuts, chainages = [], []
+    total = float(sigma_m[-1])
+    gap = TRACK_NODE_GAP * interval_m
+    cuts = [(float(np.interp(c, front_m, sigma_m)), float(c)) for c in passing_m]
+    last = 0.0
     for c in sorted(changes):
         at = float(np.interp(c, front_m, sigma_m))
-        last = cuts[-1] if cuts else 0.0
-        if at - last >= 2.0 * interval_m and sigma_m[-1] - at >= 2.0 * interval_m:
-            cuts.append(at)
-            chainages.append(c)
-    bounds = [0.0, *cuts, float(sigma_m[-1])]
+        clear = all(abs(at - other) >= gap for other, _ in cuts)
+        if clear and at - last >= 2.0 * interval_m and total - at >= 2.0 * interval_m:
+            cuts.append((at, c))
+            last = at
+    graded_m = 2.0 * interval_m * (1.0 - 0.5**levels)  # the halved intervals at each end
+    for c in _track_changes_m(ocp):
+        at = float(np.interp(c, front_m, sigma_m))
+        if not graded_m + gap <= at <= total - graded_m - gap:
+            continue
+        if all(abs(at - other) >= gap for other, _ in cuts):
+            cuts.append((at, c))
+    cuts.sort()
+    bounds = [0.0, *(at for at, _ in cuts), total]
+    # the ends graded towards the stops, every stretch between two nodes in equal intervals
     parts, nodes = [], []
     for n, (a, b) in enumerate(itertools.pairwise(bounds)):
         parts.append(graded_lengths(b - a, interval_m, levels, start=n == 0, end=n == len(bounds) - 2))
         nodes.append(sum(len(p) for p in parts))
-    return np.concatenate(parts), nodes[:-1], chainages
+    return np.concatenate(parts), nodes[:-1], [c for _, c in cuts]
 
 
 def _pin_passing(
@@ -575,7 +626,11 @@ def _solve(
     nominal_s: float,
     settings: EcoSettings,
     passing: Sequence[PassingPoint] = (),
+    grid: tuple[np.ndarray, list[int], list[float]] | None = None,
 ) -> tuple[Any, NlpResult]:
+    """Transcribe ``ocp`` on its grid and solve it from ``warm``. In distance mode
+    ``grid`` (the intervals' lengths, the pinned nodes and their chainages, as
+    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``."""
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
@@ -585,15 +640,24 @@ def _solve(
         length_m = float(sigma[-1])
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
         front = np.asarray(warm.positions_m[ocp.model.train.front_index])
-        lengths, nodes, chainages = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement)
+        if grid is None:
+            passing_m = [p.position_m for p in passing]
+            grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement, passing_m)
+        lengths, nodes, chainages = grid
+        tr_grid = grid
+        # the timing points' nodes carry their windows
+        windows = {float(p.position_m): (p.time_window_s, p.speed_mps) for p in passing}
+        front_index = ocp.model.train.front_index
         for node, chainage in zip(nodes, chainages, strict=True):
-            ocp.at_position(chainage, after_intervals=node, body=ocp.model.train.front_index)
+            time_s, speed_mps = windows.get(chainage, (None, None))
+            ocp.at_position(
+                chainage, after_intervals=node, time_s=time_s, speed_mps=speed_mps, body=front_index
+            )
         n = len(lengths)
-        nodes = np.concatenate([[0.0], np.cumsum(lengths)])
-        ocp = _pin_passing(ocp, passing, nodes, _sigma_m(warm, settings.rest_speed_mps), warm)
         tr = transcribe(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
+        tr.grid = tr_grid
         w0 = _guess_along(tr, warm, settings.rest_speed_mps)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
@@ -761,19 +825,13 @@ def _control_cells_s(tr: Any, res: NlpResult) -> np.ndarray:
     return np.concatenate([[0.0], (cols[idx] @ lagrange).ravel()])
 
 
-def _replay(
+def _replay_cells(
     model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
-) -> tuple[Solution, np.ndarray]:
-    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
-    call, with the net energy drawn as a quadrature: the trajectory,
-    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
-    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
-    they are stretches of sigma (each collocation point's quadrature weight times its
-    interval's length), and the replay integrates the train's equations along sigma
-    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
-    every control acts where the NLP put it along the track, not when: a replay in time
-    drifts from the NLP's positions by the collocation error and holds a control a few
-    metres too long or short."""
+) -> tuple[ca.Function, np.ndarray, np.ndarray, Any]:
+    """The replay's pieces: a function ``step(x0, p)`` that integrates one control cell
+    (:data:`SAMPLES_PER_CELL` samples of ``[x, net energy J(, time s)]``), the parameters of
+    every cell (columns), the cells' bounds (time, or sigma in distance mode) and the
+    voltage offset (a function of the state, or None)."""
     from rail_ocp.simulate.integrate import resolved
 
     settings = resolved(output or IntegratorSettings(), model)
@@ -826,18 +884,37 @@ def _replay(
     volts = _column_controls(tr, res.voltage_V)[1:]
     brake = np.zeros(n_cells) if nlp.brake_N is None else nlp.brake_N[1:]
     params = np.vstack([np.repeat(model.p0[:, None], n_cells, axis=1), volts, brake, np.diff(cells)])
+    return step, params, cells, offset_fn
+
+
+def _replay(
+    model: TrainModel, tr: Any, res: NlpResult, nlp: Solution, output: IntegratorSettings | None
+) -> tuple[Solution, np.ndarray]:
+    """The NLP's controls, piecewise constant on their cells, replayed by CVODES in one
+    call, with the net energy drawn as a quadrature: the trajectory,
+    :data:`SAMPLES_PER_CELL` samples a cell, and the cumulative net energy (J) at each
+    sample. In time mode the cells are times (:func:`_control_cells_s`); in distance mode
+    they are stretches of sigma (each collocation point's quadrature weight times its
+    interval's length), and the replay integrates the train's equations along sigma
+    (``dx/dsigma = f / w``, ``dt/dsigma = 1 / w``, exactly the equations in time), so that
+    every control acts where the NLP put it along the track, not when: a replay in time
+    drifts from the NLP's positions by the collocation error and holds a control a few
+    metres too long or short."""
+    step, params, cells, offset_fn = _replay_cells(model, tr, res, nlp, output)
+    nx, along, n_cells = model.nx, tr.distance, params.shape[1]
     try:
         _, samples = step.mapaccum(n_cells)(np.append(model.initial_state(), [0.0] * (1 + along)), params)
     except RuntimeError as exc:
         raise SimulationError(f"CVODES failed in the round trip: {str(exc).splitlines()[-1]}") from None
     samples = np.array(samples).reshape(nx + 1 + along, -1, order="F")
+    frac = np.arange(1, SAMPLES_PER_CELL + 1) / SAMPLES_PER_CELL
     grid = samples[-1] if along else (cells[:-1, None] + np.diff(cells)[:, None] * frac[None, :]).ravel()
-    volts, brake = np.repeat(volts, SAMPLES_PER_CELL), np.repeat(brake, SAMPLES_PER_CELL)
+    volts = np.repeat(params[-3], SAMPLES_PER_CELL)
+    brake = np.repeat(params[-2], SAMPLES_PER_CELL)
     if offset_fn is not None:
         volts = volts + np.array(offset_fn.map(volts.size)(samples[:nx])).ravel()
-    out = {"xf": samples[:nx], "qf": samples[nx]}
-    x = np.hstack([model.initial_state()[:, None], np.array(out["xf"])])
-    energy_J = np.concatenate([[0.0], np.array(out["qf"]).ravel()])
+    x = np.hstack([model.initial_state()[:, None], samples[:nx]])
+    energy_J = np.concatenate([[0.0], samples[nx]])
     sol = Solution(
         model,
         "forward",
@@ -851,6 +928,44 @@ def _replay(
         None if nlp.brake_N is None else np.concatenate([brake[:1], brake]),
     )
     return sol, energy_J
+
+
+def interval_defects(
+    model: TrainModel,
+    tr: Any,
+    res: NlpResult,
+    nlp: Solution,
+    weights_s: np.ndarray,
+    net_W: np.ndarray,
+    output: IntegratorSettings | None = None,
+) -> dict[str, np.ndarray]:
+    """The NLP's own error per interval: each interval integrated by CVODES from the
+    NLP's state at its start with the NLP's controls (as the round trip holds them), less
+    the NLP's state, time and net energy (its quadrature) at the interval's end. Keys
+    ``time_s``, ``energy_J``, ``speed_mps``, ``position_m`` (the reference body), one
+    value per interval. In distance mode only."""
+    step, params, _, _ = _replay_cells(model, tr, res, nlp, output)
+    d, nx, n = tr.d, model.nx, tr.n_int
+    x0 = ca.MX.sym("x0", step.size1_in(0))
+    pk = ca.MX.sym("pk", params.shape[0], d)
+    x = x0
+    for j in range(d):
+        x = step(x, pk[:, j])[0]
+    interval = ca.Function("interval", [x0, pk], [x])
+    energy_J = np.concatenate([[0.0], np.cumsum(weights_s[1:] * net_W[1:])])
+    starts = np.arange(n) * d
+    begin = np.vstack([res.states[:nx, starts], energy_J[starts], nlp.time_s[starts]])
+    try:  # the cells of interval k are the columns k d ... k d + d - 1 of params
+        end = np.array(interval.map(n)(begin, params))
+    except RuntimeError as exc:
+        raise SimulationError(f"CVODES failed in the defect check: {str(exc).splitlines()[-1]}") from None
+    ends = starts + d
+    return {
+        "time_s": end[-1] - nlp.time_s[ends],
+        "energy_J": end[nx] - energy_J[ends],
+        "speed_mps": end[tr.problem.speed_index] - res.states[tr.problem.speed_index, ends],
+        "position_m": end[0] - res.states[0, ends],
+    }
 
 
 def _at_position(sol: Solution, values: np.ndarray, position_m: float) -> tuple[float, float]:
@@ -878,19 +993,32 @@ def _round_trip(
     net_W: np.ndarray,
     output: IntegratorSettings | None,
 ) -> tuple[Solution, dict[str, Any], np.ndarray]:
-    """The replay (:func:`_replay`) compared with the NLP where the finish body is
-    :data:`ROUNDTRIP_SHORT_M` before the finish: arrival times, and net energies (the
-    replay's quadrature, the NLP's own quadrature summed per cell)."""
+    """The replay (:func:`_replay`) compared with the NLP at the last node of the NLP's
+    grid at least :data:`ROUNDTRIP_SHORT_M` before the finish: arrival times, and net
+    energies (the replay's quadrature, the NLP's own quadrature up to that node).
+
+    Only at a node is the NLP's cumulative quadrature the energy up to a known point: its
+    sum up to a Radau point inside an interval counts that point's whole weight (the
+    cell of the replay, which ends beyond the point). Interpolated between the columns it
+    was off by up to a cell's energy: 0.2 % of the net on ``CH_Stadelhofen_Altstetten``
+    with the KISS, braking at 5 MW into the finish."""
     rt, energy_J = _replay(model, tr, res, nlp, output)
-    _, finish_m = finish_point(model)
-    start_m = float(nlp.positions_m[finish_point(model)[0]][0])
-    short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - start_m)
-    reached_m = float(np.max(rt.positions_m[finish_point(model)[0]]))
+    body, finish_m = finish_point(model)
+    pos_nlp = np.asarray(nlp.positions_m[body])
+    short_m = ROUNDTRIP_SHORT_M + ROUNDTRIP_SHORT_FRACTION * abs(finish_m - float(pos_nlp[0]))
+    reached_m = float(np.max(rt.positions_m[body]))
     # a replay that stops short of that point is compared where it stopped, and says so
     at = min(finish_m - short_m, reached_m - 1e-6)
-    short_m = finish_m - at
-    t_rt, e_rt = _at_position(rt, energy_J, at)
-    t_nlp, e_nlp = _at_position(nlp, np.cumsum(weights_s * net_W), at)
+    node = np.arange(tr.d, pos_nlp.size, tr.d)
+    node = node[pos_nlp[node] <= at]
+    if node.size == 0:
+        raise SimulationError(
+            f"the round trip did not reach the NLP's first node (it stopped at {reached_m:.1f} m)"
+        )
+    col = int(node[-1])
+    short_m = finish_m - float(pos_nlp[col])
+    t_rt, e_rt = _at_position(rt, energy_J, float(pos_nlp[col]))
+    t_nlp, e_nlp = float(nlp.time_s[col]), float(np.sum(weights_s[: col + 1] * net_W[: col + 1]))
     return (
         rt,
         {
@@ -905,6 +1033,71 @@ def _round_trip(
         },
         energy_J,
     )
+
+
+def _refine(
+    model: TrainModel,
+    tr: Any,
+    res: NlpResult,
+    declare: Any,
+    settings: EcoSettings,
+    passing: Sequence[PassingPoint],
+    output: IntegratorSettings | None,
+) -> tuple[Any, NlpResult, list[dict[str, Any]]]:
+    """Mesh refinement by the NLP's own error: the intervals whose defect
+    (:func:`interval_defects`) exceeds :attr:`EcoSettings.defect_tolerance` are halved
+    (the pinned nodes stay where they are), and ``declare()`` is solved again on the new
+    grid from the optimum, at most :attr:`EcoSettings.refinement_rounds` times. Where a
+    control switches inside an interval (the brake coming on, the acceleration limit
+    taking over from the power limit) the collocation polynomial cannot follow the kink,
+    and those intervals carried most of the round trip's error. The last solution and one
+    record per round: intervals, how many were halved, the largest defects, iterations."""
+    rounds: list[dict[str, Any]] = []
+    v_unit = max(lim for _, lim in model.route.speed_limits_mps)
+    for _ in range(settings.refinement_rounds + 1):
+        nlp = _nlp_solution(model, tr, res)
+        weights_s = _quadrature_weights_s(tr, res, tr.problem)
+        brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+        f = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+        net_W = f[0] - f[1]
+        defect = interval_defects(model, tr, res, nlp, weights_s, net_W, output)
+        energy_J = max(abs(float(weights_s @ net_W)), 1.0)
+        rel = np.max(
+            np.abs(
+                [
+                    defect["energy_J"] / energy_J,
+                    defect["time_s"] / float(nlp.time_s[-1]),
+                    defect["speed_mps"] / v_unit,
+                ]
+            ),
+            axis=0,
+        )
+        bad = rel > settings.defect_tolerance
+        record = {
+            "intervals": tr.n_int,
+            "ipopt_iterations": res.iterations,
+            "build_time_s": tr.build_time_s if rounds else 0.0,
+            "solve_time_s": tr.solve_time_s if rounds else 0.0,
+            "largest_defect": float(rel.max()),
+            "energy_defect_sum": float(defect["energy_J"].sum() / energy_J),
+            "halved": int(bad.sum()),
+        }
+        rounds.append(record)
+        if not bad.any() or len(rounds) > settings.refinement_rounds:
+            record["halved"] = 0
+            break
+        # an interval's defect falls at least with its length squared where the solution is
+        # smooth, with its length across a switch of the controls: split by the square root
+        # of the excess, at least in two, at most in eight
+        excess = np.maximum(rel / settings.defect_tolerance, 1.0)
+        factor = np.where(bad, np.clip(2 ** np.ceil(0.5 * np.log2(excess)), 2, 8), 1).astype(int)
+        _, nodes, chainages = tr.grid
+        actual = tr.h_k * res.time_factors[tr.interval_factor_index]
+        first = np.concatenate([[0], np.cumsum(factor)])
+        grid = (np.repeat(actual / factor, factor), [int(first[k]) for k in nodes], chainages)
+        nominal_s = float(res.time_s[-1])
+        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid)
+    return tr, res, rounds
 
 
 def solve_eco(
@@ -964,6 +1157,19 @@ def solve_eco(
         tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings, passing)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
+
+        def declare() -> TrainOcp:
+            return eco_problem(model, trip_time_s, settings, scale_J, earliest_arrival_s)
+    else:
+
+        def declare() -> TrainOcp:
+            return minimum_time_problem(model, settings, t_guess)
+
+    if tr.distance and len(model.train.bodies) == 1:
+        tr, res, rounds = _refine(model, tr, res, declare, settings, passing, output)
+        build_s += sum(r["build_time_s"] for r in rounds)
+        solve_s += sum(r["solve_time_s"] for r in rounds)
+        summary["refinement"] = rounds
     nlp = _nlp_solution(model, tr, res)
     weights_s = _quadrature_weights_s(tr, res, tr.problem)
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
