@@ -343,22 +343,5 @@ def test_a_trip_time_below_the_minimum_ends_in_one_line(tmp_path):
     assert not (tmp_path / "eco_summary.json").exists()
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("train", TRAINS)
-@pytest.mark.parametrize(
-    "track",
-    [
-        "00_reference",
-        "00_var_gradient_minusplus_6",
-        "00_var_speed_limit_100",
-        "00_var_speed_limit_wind",
-        "CH_Fribourg_Bern",
-        "CH_Stadelhofen_Altstetten",
-        "CH_StGallen_Wil",
-        "CN_Songjiazhuang_Yizhuang",
-        "SE_Vasteras_Kolback",
-    ],
-)
-def test_every_ttobench_track_with_every_train(tmp_path, track, train):
-    result = _cli_eco(tmp_path, f"ttobench:{track}", f"ttobench:{train}", "--time-reserve", "10")
-    assert result.exit_code == 0, result.output
+# Every TTOBench track with every TTOBench train, round trip within 0.1 %: the slow test of
+# tests/test_eco_tracks.py (the command itself on a short track above).
