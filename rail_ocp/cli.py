@@ -185,8 +185,27 @@ def _fail_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
         except KeyboardInterrupt:
             err_console.print("interrupted", highlight=False)
             raise typer.Exit(130) from None
+        except SystemError as exc:
+            # Ctrl-C that lands inside a call into CasADi's C++ comes back as a SystemError
+            # ("returned a result with an exception set") whose context is the interrupt
+            if not _interrupted(exc):
+                raise
+            err_console.print("interrupted", highlight=False)
+            raise typer.Exit(130) from None
 
     return wrapper
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by a KeyboardInterrupt, directly or down its chain."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 class _StderrHandler(logging.StreamHandler):

@@ -258,3 +258,28 @@ def test_ctrl_c_stops_the_command_says_interrupted_and_writes_nothing(tmp_path, 
     assert "interrupted" in err
     assert _files(out) == []
     assert stopped_s < 10.0  # within a second or two on an idle machine
+
+
+def test_an_interrupt_surfacing_as_a_system_error_is_an_interrupt() -> None:
+    """SIGINT inside a CasADi call can come back as SystemError with the interrupt as its
+    context: that is Ctrl-C (exit 130), and any other SystemError is not swallowed."""
+    import typer
+
+    from rail_ocp.cli import _fail_cleanly
+
+    @_fail_cleanly
+    def interrupted_inside_casadi() -> None:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("<built-in method> returned a result with an exception set")  # noqa: B904
+
+    @_fail_cleanly
+    def broken() -> None:
+        raise SystemError("something else")
+
+    with pytest.raises(typer.Exit) as stop:
+        interrupted_inside_casadi()
+    assert stop.value.exit_code == 130
+    with pytest.raises(SystemError, match="something else"):
+        broken()
