@@ -76,7 +76,9 @@ def test_the_grid_has_a_node_at_every_gradient_change_away_from_the_stops():
     assert np.allclose(node_sigma, np.interp(chainages, front, sigma), atol=1e-6)
 
 
-@pytest.mark.slow
+# 64 eco runs, 27 minutes on the loaded machine: its own marker (python -m pytest -m matrix),
+# outside both CI runs; bench/eco_tracks.py runs the same solves and records them.
+@pytest.mark.matrix
 @pytest.mark.parametrize("train", TRAINS)
 @pytest.mark.parametrize("track", known_ttobench())
 def test_every_ttobench_track_and_train_round_trips_to_0_1_percent(track, train):
