@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +69,8 @@ def test_a_journey_runs_leg_by_leg_and_keeps_every_timing_point(train, feasible)
         assert lo - 0.5 <= t_pass <= hi + 0.5
         if v_min is not None:
             assert np.interp(position_m, front, sol.speed_mps) >= v_min * (1 - 1e-6)
-    assert result.summary["energy_kWh"] == pytest.approx(first["energy_kWh"] + second["energy_kWh"])
+    # the replayed journey's cumulative energy (CVODES, leg after leg) lands on the NLPs' total
+    assert result.frame["energy_kWh"].iloc[-1] == pytest.approx(result.summary["energy_kWh"], rel=1e-3)
     frame = result.frame
     assert list(frame["leg"].unique()) == [1, 2]
     assert np.all(np.diff(frame["time_s"]) >= 0)
@@ -101,4 +101,3 @@ def test_the_command_refuses_the_published_journey_in_one_line(tmp_path: Path) -
     assert not (tmp_path / "o" / "eco.csv").exists()
     res = CliRunner().invoke(app, ["eco", "--journey", f"ttobench:{JOURNEY}", "--trip-time", "100"])
     assert res.exit_code == 1 and "--journey sets the times" in res.output
-    shutil.rmtree(tmp_path, ignore_errors=True)

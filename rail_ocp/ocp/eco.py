@@ -42,7 +42,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
-from rail_ocp.ocp.limits import adhesion_limit, train_limits
+from rail_ocp.ocp.limits import adhesion_limit, max_coupler_force_N, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
 from rail_ocp.ocp.timetable import PassingPoint
@@ -1218,7 +1218,8 @@ def solve_eco(
     columns["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     # between its collocation points the NLP does not see the couplers oscillate (about
     # 1.5 Hz for the class 232's wagons, against intervals of seconds): the replay's peak
-    summary["roundtrip"]["max_coupler_force_N"] = peak_coupler_force_N(model, rt)
+    couplers = [columns[f"coupler_{name}_N"] for name in model.coupler_names]
+    summary["roundtrip"]["max_coupler_force_N"] = float(np.abs(couplers).max()) if couplers else None
     return EcoResult(nlp, rt, summary, columns)
 
 
@@ -1244,15 +1245,14 @@ def applied_limits(model: TrainModel, settings: EcoSettings) -> dict[str, Any]:
     """The adhesion and coupler limits an eco run of ``model`` applies (for its summary)."""
     train = model.train
     coupler_N = None
-    if settings.couplers_limited and model.coupler_names:
-        coupler_N = settings.max_coupler_force_N or train.max_coupler_force_N
+    override_N = settings.max_coupler_force_N
+    if settings.couplers_limited and model.coupler_names and (override_N or train.max_coupler_force_N):
+        coupler_N = max_coupler_force_N(train, override_N)  # the value train_limits applied
     return {
         "adhesion": model.options.adhesion if model.adhesion_factor is not None else None,
         "adhesion_factor": model.adhesion_factor,
         "max_coupler_force_N": coupler_N,
         "max_coupler_force_source": None
         if coupler_N is None
-        else (
-            "--max-coupler-force" if settings.max_coupler_force_N else f"{train.name}: [coupler] max_force_N"
-        ),
+        else ("--max-coupler-force" if override_N else f"{train.name}: [coupler] max_force_N"),
     }
