@@ -721,13 +721,23 @@ def inverse(
 TripTimeOpt = Annotated[
     float | None, _checked("--trip-time", help="Arrive no later than this [s].", lo=0, hi=1e7, above=True)
 ]
+def _percent(param: typer.CallbackParam, value: str | None) -> float | None:
+    """``--time-reserve`` as ``10%`` or ``10``: the number of percent, range-checked."""
+    if value is None:
+        return None
+    try:
+        number = float(value.strip().removesuffix("%"))
+    except ValueError:
+        raise SettingsError(f"{param.opts[0]} {value}: expected a number of percent, such as 10%") from None
+    return _number(0, 1000)(param, number)
+
+
 ReserveOpt = Annotated[
-    float | None,
-    _checked(
+    str | None,
+    typer.Option(
         "--time-reserve",
-        help="Arrive within this many percent over the minimum running time, 0-1000.",
-        lo=0,
-        hi=1000,
+        help=_h("Arrive within this many percent over the minimum running time (10% or 10), 0-1000."),
+        callback=_percent,
     ),
 ]
 

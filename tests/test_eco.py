@@ -328,11 +328,20 @@ def _cli_eco(tmp_path, route: str, train: str, *timing: str):
 def test_the_command_runs_a_short_ttobench_track(tmp_path):
     import json
 
-    result = _cli_eco(tmp_path, SHORT_TRACK, VIRM6, "--time-reserve", "10")
+    result = _cli_eco(tmp_path, SHORT_TRACK, VIRM6, "--time-reserve", "10%")
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "eco_summary.json").read_text())
     assert summary["trip_time_s"] <= 1.1 * summary["minimum_time_s"] * (1 + 1e-6)
     assert summary["energy_kWh"] > 0
+
+
+@pytest.mark.parametrize("reserve", ["ten%", "-5%", "1001", "nan%"])
+def test_a_bad_time_reserve_ends_in_one_line_naming_the_option(tmp_path, reserve):
+    result = _cli_eco(tmp_path, SHORT_TRACK, VIRM6, "--time-reserve", reserve)
+    assert result.exit_code == 1
+    lines = [ln for ln in result.output.splitlines() if ln.startswith("error")]
+    assert len(lines) == 1 and "--time-reserve" in lines[0], result.output
+    assert not (tmp_path / "eco_summary.json").exists()
 
 
 def test_a_trip_time_below_the_minimum_ends_in_one_line(tmp_path):
