@@ -721,6 +721,8 @@ def inverse(
 TripTimeOpt = Annotated[
     float | None, _checked("--trip-time", help="Arrive no later than this [s].", lo=0, hi=1e7, above=True)
 ]
+
+
 def _percent(param: typer.CallbackParam, value: str | None) -> float | None:
     """``--time-reserve`` as ``10%`` or ``10``: the number of percent, range-checked."""
     if value is None:
