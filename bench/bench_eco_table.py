@@ -1,5 +1,7 @@
 """The TTOBench reference table (``railocp eco-table``, issue #17): wall time of the table
-on a subset, one pair after the other against ``--workers`` processes, alternating.
+on a subset, on a local Dask cluster of one worker against one of ``--workers``, alternating
+(the cluster's start included, as the command pays it; no work folder, so nothing is
+resumed).
 
 Run from the repository root::
 
@@ -7,10 +9,10 @@ Run from the repository root::
         [--trains ttobench:CN_Beijing_Subway,ttobench:CH_Stadler_FLIRT_TPF]
         [--reserves 10,20] [--interval METRES] [--workers 2] [--rounds 1]
 
-Each round runs the same table serially and then on ``--workers`` processes (the order
+Each round runs the same table on one worker and then on ``--workers`` (the order
 alternates between rounds, so that both see the same load); reported: the median wall time
 of each, their ratio, and per run (track, train, reserve) the median of Ipopt's solve time
-and of the time per track-train pair in the serial table. The full table is the same
+and of the time per track-train pair on one worker. The full table is the same
 command over every track and train (``railocp eco-table --out results/eco``): its own
 Markdown gives its wall time and every solve time.
 
@@ -30,8 +32,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cpu_model, git_state
 
-from rail_ocp.ocp.eco import EcoSettings
-from rail_ocp.reports.eco_table import parse_reserves, parse_trains, reference_table
+from rail_ocp.reports.eco_table import parse_reserves, parse_trains
+from rail_ocp.sweep.eco_table import reference_study
 
 
 def main() -> None:
@@ -48,7 +50,6 @@ def main() -> None:
     tracks = [t.strip() for t in args.tracks.split(",") if t.strip()]
     trains = parse_trains(args.trains)
     reserves = parse_reserves(args.reserves, "--reserves")
-    settings = EcoSettings() if args.interval is None else EcoSettings(interval_m=args.interval)
     load_before = os.getloadavg()
     walls: dict[int, list[float]] = {1: [], args.workers: []}
     solve_s: list[float] = []
@@ -57,7 +58,7 @@ def main() -> None:
         order = (1, args.workers) if k % 2 == 0 else (args.workers, 1)
         for workers in order:
             t0 = time.perf_counter()
-            table = reference_table(tracks, trains, reserves, settings, workers)
+            table = reference_study(tracks, trains, reserves, args.interval, workers=workers)
             walls[workers].append(time.perf_counter() - t0)
             if workers == 1:
                 frame = table.frame

@@ -989,12 +989,32 @@ def eco_table(
         ),
     ] = None,
     workers: Annotated[
-        int, _checked("--workers", help="Track-train pairs solved at once, each in a process.", lo=1, hi=256)
-    ] = 1,
+        int | None,
+        _checked("--workers", help="Local Dask worker processes (default: one per core).", lo=1, hi=256),
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="An existing Dask scheduler, tcp://host:8786.")
+    ] = None,
+    work: Annotated[
+        Path,
+        typer.Option(
+            "--work",
+            help=_h(
+                "The runs' folder (git-ignored by default): a rerun skips the runs finished there; "
+                "remove it to run everything afresh."
+            ),
+        ),
+    ] = RUN_OUT / "eco-table",
     quiet: QuietOpt = False,
 ) -> None:
-    """The TTOBench reference table: every track with each train that can run it, at each reserve."""
-    from rail_ocp.reports.eco_table import parse_reserves, parse_trains, reference_table, write_reference
+    """The TTOBench reference table: every track with each train that can run it, at each reserve, on Dask."""
+    try:
+        from rail_ocp.reports.eco_table import parse_reserves, parse_trains, write_reference
+        from rail_ocp.sweep.eco_table import reference_study
+    except ModuleNotFoundError as exc:
+        raise SettingsError(
+            f"eco-table runs on Dask and needs {exc.name}: pip install 'rail_ocp[sweep]'"
+        ) from None
 
     _setup_logging(quiet)
     chosen = parse_reserves(reserves, "--reserves")
@@ -1002,28 +1022,39 @@ def eco_table(
     if track_list == []:
         raise SettingsError(f"--tracks {tracks!r}: no track given")
     train_list = None if trains is None else parse_trains(trains)
-    settings = _eco_settings(interval)
     with _results(out, "ttobench_reference.json", quiet) as rs:
-        table = reference_table(track_list, train_list, chosen, settings, workers)
-        given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers}
+        try:
+            table = reference_study(
+                track_list, train_list, chosen, interval, work,
+                scheduler=scheduler, workers=workers, progress=not quiet,
+            )  # fmt: skip
+        except KeyboardInterrupt:
+            err_console.print(f"interrupted: the finished runs are kept in {work}; rerun to resume")
+            raise typer.Exit(130) from None
+        given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers,
+                 "--scheduler": scheduler}  # fmt: skip
         command = f"railocp eco-table --out {out} --reserves {reserves}" + "".join(
             f" {k} {v}" for k, v in given.items() if v is not None
         )
         write_reference(table, rs.staging, command)
         frame = table.frame
         rs.summary = {
-            "machine": table.machine,
+            "machines": sorted(set(frame["machine"].dropna())),
             "reserves_percent": list(table.reserves_percent),
             "wall_time_s": table.wall_time_s,
             "started_utc": table.started_utc,
+            "workers": table.workers,
+            "work": table.work,
+            "resumed_runs": table.resumed,
+            "load_average": table.load_average,
             "runs": int((frame["status"] != "excluded").sum()),
             "failed": int((frame["status"] == "failed").sum()),
             "excluded_pairs": int((frame["status"] == "excluded").sum()),
         }
     if not quiet:
         s = rs.summary
-        console.print(f"{s['runs']} runs ({s['failed']} failed), {s['excluded_pairs']} pairs excluded, "
-                      f"in {s['wall_time_s']:.0f} s")  # fmt: skip
+        console.print(f"{s['runs']} runs ({s['failed']} failed, {s['resumed_runs']} taken as done from {work}), "
+                      f"{s['excluded_pairs']} pairs excluded, in {s['wall_time_s']:.0f} s")  # fmt: skip
 
 
 @app.command()

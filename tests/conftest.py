@@ -34,6 +34,17 @@ def compiled_code_cache(tmp_path_factory):
     mp.undo()
 
 
+@pytest.fixture(scope="module")
+def dask_client():
+    """A real local Dask cluster of two worker processes (one thread each), per test module."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
+    with cluster, distributed.Client(cluster) as c:
+        yield c
+
+
 @pytest.fixture(scope="session")
 def train():
     """The BR232 locomotive + loaded Gondola wagon of the paper."""

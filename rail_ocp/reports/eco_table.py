@@ -4,11 +4,15 @@ TTOBench reference table (issue #17).
 * :func:`pareto_front` (``railocp eco --pareto 0,5,10,20``): the minimum running time,
   solved once, then the energy-optimal run at each time reserve over it. A reserve whose
   solve fails is a row with status ``failed`` and its one-line message; the others go on.
-* :func:`reference_table` (``railocp eco-table``): the Pareto front of every TTOBench track
-  with each train that can run it (:func:`can_run`), at time reserves of 5, 10 and 20 %
-  by default, with the machine it ran on (:func:`machine`); :func:`write_reference` writes
-  it as ``ttobench_reference.csv`` and ``ttobench_reference.md`` (the template
-  ``templates/ttobench_reference.md``). A pair whose runs fail is a row saying why.
+* The TTOBench reference table (``railocp eco-table``): every TTOBench track with each
+  train that can run it (:func:`check_pairs`, by the rule :func:`can_run`), at time
+  reserves of 5, 10 and 20 % by default. The runs are a study on the sweep
+  (:func:`rail_ocp.sweep.eco_table.reference_study`, on Dask); this module turns their rows
+  into the table (:func:`reference_frame`) and writes it (:func:`write_reference`) as
+  ``ttobench_reference.csv`` and ``ttobench_reference.md`` (the template
+  ``templates/ttobench_reference.md``), with the machine each run ran on
+  (:func:`machine_line`), the commit and the date. A pair whose runs fail is a row saying
+  why.
 
 Every run is one point-fidelity NLP from the first stop of the track to its last, from
 rest to rest, passing the intermediate stops (as ``railocp eco --route ttobench:<ID>``).
@@ -16,15 +20,13 @@ rest to rest, passing the intermediate stops (as ``railocp eco --route ttobench:
 
 from __future__ import annotations
 
-import concurrent.futures
+import functools
 import logging
 import math
-import multiprocessing
 import platform
-import time
-from collections.abc import Sequence
+import subprocess
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,7 @@ import pandas as pd
 from rail_ocp.errors import RailOcpError, SettingsError
 from rail_ocp.io import progress
 from rail_ocp.io.files import write_atomic, write_csv
-from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.eco import EcoResult, EcoSettings, solve_eco
 from rail_ocp.reports.templates import render_template
 from rail_ocp.scenario.types import Route, Train
@@ -43,17 +45,22 @@ from rail_ocp.simulate.integrate import IntegratorSettings
 __all__ = [
     "PARETO_COLUMNS",
     "REFERENCE_COLUMNS",
+    "Pair",
     "ParetoFront",
     "ReferenceTable",
     "TrainChoice",
     "can_run",
+    "check_pairs",
+    "code_version",
     "default_trains",
     "machine",
+    "machine_line",
     "one_line",
     "pareto_front",
     "parse_reserves",
     "parse_trains",
-    "reference_table",
+    "reference_frame",
+    "train_facts",
     "ttobench_tracks",
     "write_reference",
 ]
@@ -78,9 +85,11 @@ PARETO_COLUMNS = (
 regenerated energy over the traction energy drawn from the supply; ``solve_time_s`` is
 Ipopt's time for the reserve's run (the minimum-time run is solved once, before)."""
 
-REFERENCE_COLUMNS = ("track", "train", *PARETO_COLUMNS, "minimum_time_solve_s", "machine")
-"""The columns of ``ttobench_reference.csv``: a Pareto front's per track and train; a pair
-the rule of :func:`can_run` excludes is one row with status ``excluded`` and the reason."""
+REFERENCE_COLUMNS = ("track", "train", *PARETO_COLUMNS, "minimum_time_solve_s", "machine", "run_id")
+"""The columns of ``ttobench_reference.csv``: a Pareto front's per track and train, the
+minimum-time run's solve time, the machine each run ran on (:func:`machine_line`) and the
+sweep's id of the run (its files are ``<work>/reserves/runs/<run_id>/``); a pair the rule
+of :func:`can_run` excludes is one row with status ``excluded`` and the reason."""
 
 MAX_RESERVE_PERCENT = 1000.0
 
@@ -187,19 +196,19 @@ def _failed_row(
     return row
 
 
-def _row(reserve: float, minimum_s: float, summary: dict[str, Any]) -> dict[str, Any]:
-    drawn = summary["energy_balance_kWh"]["drawn_kWh"]
+def _row(reserve: float, minimum_s: float, figures: Mapping[str, Any], drawn_kWh: float) -> dict[str, Any]:
+    """A run's row: ``figures`` holds its summary's figures, ``drawn_kWh`` the traction energy drawn."""
     return {
         "reserve_percent": reserve,
         "minimum_time_s": minimum_s,
-        "trip_time_limit_s": summary["trip_time_limit_s"],
-        "trip_time_s": summary["trip_time_s"],
-        "energy_kWh": summary["energy_kWh"],
-        "regenerated_kWh": summary["regenerated_kWh"],
-        "regenerated_share": summary["regenerated_kWh"] / drawn if drawn > 0 else None,
-        "ipopt_iterations": summary["ipopt_iterations"],
-        "ipopt_status": summary["ipopt_status"],
-        "solve_time_s": summary["solve_time_s"],
+        "trip_time_limit_s": figures["trip_time_limit_s"],
+        "trip_time_s": figures["trip_time_s"],
+        "energy_kWh": figures["energy_kWh"],
+        "regenerated_kWh": figures["regenerated_kWh"],
+        "regenerated_share": figures["regenerated_kWh"] / drawn_kWh if drawn_kWh > 0 else None,
+        "ipopt_iterations": figures["ipopt_iterations"],
+        "ipopt_status": figures["ipopt_status"],
+        "solve_time_s": figures["solve_time_s"],
         "status": "ok",
         "message": "",
     }
@@ -248,7 +257,7 @@ def pareto_front(
             rows.append(_failed_row(reserve, minimum_s, one_line(exc)))
             continue
         runs[float(reserve)] = run
-        rows.append(_row(reserve, minimum_s, run.summary))
+        rows.append(_row(reserve, minimum_s, run.summary, run.summary["energy_balance_kWh"]["drawn_kWh"]))
     progress.report(len(reserves_percent), len(reserves_percent), "pareto")
     return ParetoFront(minimum, pd.DataFrame(rows, columns=list(PARETO_COLUMNS)), runs)
 
@@ -329,7 +338,7 @@ def can_run(train: Train, route: Route) -> tuple[bool, str]:
 
 # ---------------------------------------------------------------------- the reference table
 def machine() -> dict[str, Any]:
-    """The machine a table is computed on: CPU model, cores, Python, CasADi, NumPy, the OS."""
+    """The machine this process runs on: CPU model, cores, host, Python, CasADi, NumPy, the OS."""
     import casadi
     import psutil
 
@@ -345,6 +354,7 @@ def machine() -> dict[str, Any]:
         "cpu": cpu,
         "physical_cores": psutil.cpu_count(logical=False),
         "logical_cpus": psutil.cpu_count(logical=True),
+        "host": platform.node(),
         "python": platform.python_version(),
         "casadi": casadi.__version__,
         "numpy": np.__version__,
@@ -352,116 +362,184 @@ def machine() -> dict[str, Any]:
     }
 
 
-def _machine_line(m: dict[str, Any]) -> str:
+@functools.cache
+def machine_line() -> str:
+    """:func:`machine` as one line (computed once per process)."""
+    m = machine()
     return (
-        f"{m['cpu']}, {m['physical_cores']} cores ({m['logical_cpus']} logical), Python {m['python']}, "
-        f"CasADi {m['casadi']}, NumPy {m['numpy']}, {m['os']}"
+        f"{m['cpu']}, {m['physical_cores']} cores ({m['logical_cpus']} logical), host {m['host']}, "
+        f"Python {m['python']}, CasADi {m['casadi']}, NumPy {m['numpy']}, {m['os']}"
     )
 
 
-def _pair_rows(
-    track: str, choice: TrainChoice, reserves: tuple[float, ...], settings: EcoSettings
-) -> list[dict[str, Any]]:
-    """The rows of one track and train: excluded, failed or a Pareto front. Runs in a worker."""
+def code_version() -> dict[str, str]:
+    """The git commit of the imported rail_ocp, and the files of ``rail_ocp/`` that differ
+    from it (``"unknown"`` outside a git checkout)."""
+    where = Path(__file__).resolve().parents[2]
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *args], capture_output=True, text=True, cwd=where, check=True)
+        except (OSError, subprocess.CalledProcessError):
+            return None
+        return done.stdout
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--", "rail_ocp") or ""
+    return {
+        "commit": "unknown" if commit is None else commit.strip(),
+        "changed": " ".join(ln[3:] for ln in status.splitlines() if ln.strip()),
+    }
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A track and a train of the table, and whether it runs.
+
+    Attributes
+    ----------
+    track
+        The route as ``--route`` takes it.
+    choice
+        The train.
+    status
+        ``"run"``, ``"excluded"`` (by :func:`can_run`) or ``"failed"`` (the track or the
+        train does not load).
+    message
+        Why it does not run (``""`` when it does).
+    """
+
+    track: str
+    choice: TrainChoice
+    status: str
+    message: str = ""
+
+    @property
+    def track_label(self) -> str:
+        """The track's name in the table (``ttobench:`` dropped)."""
+        return self.track.removeprefix("ttobench:")
+
+
+def check_pairs(tracks: Sequence[str], trains: Sequence[TrainChoice]) -> list[Pair]:
+    """Every track with every train, in that order, with the verdict of :func:`can_run`."""
     from rail_ocp.scenario import load_route
 
-    head = {"track": track.removeprefix("ttobench:"), "train": choice.label}
-    try:
-        route = load_route(track)
-        train = choice.load_train()
-        runs, reason = can_run(train, route)
-        if not runs:
-            return [head | _failed_row(math.nan, None, reason, status="excluded")]
-        front = pareto_front(TrainModel(train, route, ModelOptions(yaw=False)), settings, reserves)
-    except Exception as exc:  # a pair that fails is rows saying why
-        return [head | _failed_row(r, None, one_line(exc)) for r in reserves]
-    solve_min = front.minimum.summary["solve_time_s"]
-    return [head | row | {"minimum_time_solve_s": solve_min} for row in front.table.to_dict("records")]
+    pairs = []
+    for track in tracks:
+        for choice in trains:
+            try:
+                runs, reason = can_run(choice.load_train(), load_route(track))
+            except Exception as exc:  # a track or train that does not load is rows saying why
+                pairs.append(Pair(track, choice, "failed", one_line(exc)))
+                continue
+            pairs.append(Pair(track, choice, "run" if runs else "excluded", reason))
+    return pairs
+
+
+def _message(row: Mapping[str, Any]) -> str:
+    error = row.get("error")
+    return "" if error is None or (isinstance(error, float) and math.isnan(error)) else str(error)
+
+
+def reference_frame(
+    pairs: Sequence[Pair],
+    reserves_percent: Sequence[float],
+    minimum: Mapping[int, Mapping[str, Any]],
+    runs: Mapping[tuple[int, float], Mapping[str, Any]],
+) -> pd.DataFrame:
+    """The table's rows (:data:`REFERENCE_COLUMNS`) from the rows of the runs.
+
+    Parameters
+    ----------
+    pairs
+        The tracks and trains (:func:`check_pairs`), in the table's order.
+    reserves_percent
+        The time reserves, in the table's order.
+    minimum
+        By the index of a pair that runs: the row of its minimum-time run, as the sweep
+        gives it (``status``, ``error``, ``minimum_time_s``, ``solve_time_s``, ``machine``).
+    runs
+        By ``(pair index, reserve)``: the row of the energy-optimal run at that reserve
+        (a pair whose minimum-time run failed has none), with the summary's figures
+        flattened as the sweep flattens them (``energy_balance_kWh.drawn_kWh``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        A row per pair and reserve; an excluded pair is one row (status ``excluded``, the
+        reason in ``message``), a run that failed a row with status ``failed`` and its
+        one-line message.
+    """
+    rows: list[dict[str, Any]] = []
+    for k, pair in enumerate(pairs):
+        head = {"track": pair.track_label, "train": pair.choice.label}
+        if pair.status == "excluded":
+            rows.append(head | _failed_row(math.nan, None, pair.message, status="excluded"))
+            continue
+        if pair.status == "failed":
+            rows += [head | _failed_row(r, None, pair.message) for r in reserves_percent]
+            continue
+        least = minimum[k]
+        if least["status"] != "ok":
+            message = f"minimum-time run: {_message(least)}"
+            rows += [head | _failed_row(r, None, message) | {"machine": least.get("machine")}
+                     for r in reserves_percent]  # fmt: skip
+            continue
+        minimum_s = float(least["minimum_time_s"])
+        for r in reserves_percent:
+            run = runs[(k, r)]
+            if run["status"] == "ok":
+                row = _row(r, minimum_s, run, run["energy_balance_kWh.drawn_kWh"])
+                row["ipopt_iterations"] = int(row["ipopt_iterations"])
+            else:
+                row = _failed_row(r, minimum_s, _message(run))
+            extra = {"minimum_time_solve_s": least["solve_time_s"], "machine": run.get("machine"),
+                     "run_id": run.get("id")}  # fmt: skip
+            rows.append(head | row | extra)
+    return pd.DataFrame(rows, columns=list(REFERENCE_COLUMNS))
 
 
 @dataclass
 class ReferenceTable:
-    """The rows (:data:`REFERENCE_COLUMNS`), the machine, the settings and the wall time."""
+    """The rows (:data:`REFERENCE_COLUMNS`) and how they were computed.
+
+    Attributes
+    ----------
+    frame
+        The rows.
+    settings
+        The eco runs' settings.
+    reserves_percent
+        The time reserves.
+    wall_time_s
+        The study's wall time (runs resumed from ``work`` took none of it).
+    workers
+        Where the runs ran (``"2 Dask workers (local cluster)"``).
+    started_utc
+        When the study started.
+    trains
+        What :func:`can_run` read of each train (:func:`train_facts`).
+    load_average
+        The driver machine's load averages (1, 5, 15 min) before and after the runs.
+    resumed
+        Runs taken from ``work`` as done by an earlier study.
+    work
+        The folder of the runs (``""``: none, nothing kept).
+    """
 
     frame: pd.DataFrame
-    machine: dict[str, Any]
     settings: EcoSettings
     reserves_percent: tuple[float, ...]
     wall_time_s: float
-    workers: int
+    workers: str
     started_utc: str
     trains: list[dict[str, Any]] = field(default_factory=list)
+    load_average: dict[str, list[float]] = field(default_factory=dict)
+    resumed: int = 0
+    work: str = ""
 
 
-def reference_table(
-    tracks: Sequence[str] | None = None,
-    trains: Sequence[TrainChoice] | None = None,
-    reserves_percent: Sequence[float] = (5.0, 10.0, 20.0),
-    settings: EcoSettings | None = None,
-    workers: int = 1,
-) -> ReferenceTable:
-    """The Pareto fronts of every track with each train that can run it.
-
-    Parameters
-    ----------
-    tracks
-        Routes as ``--route`` takes them (default: every shipped TTOBench track).
-    trains
-        The trains (default: :func:`default_trains`).
-    reserves_percent
-        Time reserves in percent over each pair's minimum running time.
-    settings
-        The grid and the solver (default: :class:`~rail_ocp.ocp.eco.EcoSettings`'s).
-    workers
-        Pairs solved at once, each in its own process (1: one after the other, here).
-
-    Returns
-    -------
-    ReferenceTable
-        One row per track, train and reserve, in that order; a pair excluded by
-        :func:`can_run` is one row (status ``excluded``, the reason in ``message``), a run
-        that fails a row with status ``failed`` and its one-line message.
-    """
-    tracks = tuple(tracks or ttobench_tracks())
-    trains = tuple(trains or default_trains())
-    reserves = tuple(float(r) for r in reserves_percent)
-    settings = settings or EcoSettings()
-    pairs = [(track, choice) for track in tracks for choice in trains]
-    started = datetime.now(UTC).isoformat(timespec="seconds")
-    t0 = time.perf_counter()
-    rows: dict[int, list[dict[str, Any]]] = {}
-
-    def done(k: int, result: list[dict[str, Any]]) -> None:
-        rows[k] = result
-        track, choice = pairs[k]
-        progress.report(
-            len(rows), len(pairs), "eco-table", f"{track.removeprefix('ttobench:')} / {choice.label}"
-        )
-
-    if workers <= 1:
-        for k, (track, choice) in enumerate(pairs):
-            done(k, _pair_rows(track, choice, reserves, settings))
-    else:
-        # spawn: each worker imports rail_ocp afresh instead of inheriting CasADi's state by fork
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(min(workers, len(pairs)), mp_context=context) as pool:
-            futures = {pool.submit(_pair_rows, t, c, reserves, settings): k for k, (t, c) in enumerate(pairs)}
-            try:
-                for fut in concurrent.futures.as_completed(futures):
-                    done(futures[fut], fut.result())
-            except BaseException:  # Ctrl-C: no pair that has not started starts
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
-    m = machine()
-    frame = pd.DataFrame(
-        [row | {"machine": _machine_line(m)} for k in range(len(pairs)) for row in rows[k]],
-        columns=list(REFERENCE_COLUMNS),
-    )
-    wall = time.perf_counter() - t0
-    return ReferenceTable(frame, m, settings, reserves, wall, max(workers, 1), started, _train_facts(trains))
-
-
-def _train_facts(trains: Sequence[TrainChoice]) -> list[dict[str, Any]]:
+def train_facts(trains: Sequence[TrainChoice]) -> list[dict[str, Any]]:
     """What the rule of :func:`can_run` reads of each train (a train that does not load is left out)."""
     facts = []
     for choice in trains:
@@ -526,12 +604,24 @@ def write_reference(table: ReferenceTable, out_dir: Path, command: str) -> list[
     excluded = frame[frame["status"] == "excluded"]
     failed = ran[ran["status"] != "ok"]
     s = table.settings
+    machines = [str(m) for m in dict.fromkeys(frame["machine"].dropna())] or [machine_line()]
+    code = code_version()
+    load = table.load_average
+
+    def loads(when: str) -> str:
+        return " / ".join(f"{x:.2f}" for x in load.get(when, [])) or "unknown"
+
     fields = {
         "command": command,
         "started_utc": table.started_utc,
-        "machine": _machine_line(table.machine),
+        "machine": "; ".join(machines),
+        "load_before": loads("before"),
+        "load_after": loads("after"),
+        "commit": code["commit"] + (f" (with changes to {code['changed']})" if code["changed"] else ""),
         "workers": table.workers,
         "wall_time_s": table.wall_time_s,
+        "resumed": table.resumed,
+        "work": table.work or "(none)",
         "reserves": ", ".join(f"{r:g} %" for r in table.reserves_percent),
         "settings": ", ".join(f"{k} = {v}" for k, v in _settings_items(s)),
         "rule": RULE,

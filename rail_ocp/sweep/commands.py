@@ -585,8 +585,11 @@ def execute(command: str, settings: Settings, save: str = "summary") -> dict[str
         ``status`` (``"ok"`` or ``"failed"``), ``error`` (one line, or ``None``),
         ``summary`` (the command's summary), ``tables`` (name -> DataFrame), ``warnings``
         (the run's logged warnings), ``model_s`` (time to get the model), ``model_cached``,
-        ``run_s`` (the command itself), ``worker``.
+        ``run_s`` (the command itself), ``worker`` (its address) and ``machine`` (the
+        machine it ran on, :func:`rail_ocp.reports.eco_table.machine_line`).
     """
+    from rail_ocp.reports.eco_table import machine_line
+
     cmd = COMMANDS[command]
     collect = _Collect()
     logger = logging.getLogger("rail_ocp")
@@ -597,6 +600,7 @@ def execute(command: str, settings: Settings, save: str = "summary") -> dict[str
         "summary": {},
         "tables": {},
         "worker": _worker_name(),
+        "machine": machine_line(),
     }
     t0 = time.perf_counter()
     try:

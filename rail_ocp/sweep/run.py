@@ -31,13 +31,13 @@ from rail_ocp.sweep.spec import Scenario, SweepSpec, load_spec
 if TYPE_CHECKING:
     from distributed import Client
 
-__all__ = ["flatten_summary", "run"]
+__all__ = ["connect", "finished", "flatten_summary", "run"]
 
 log = logging.getLogger(__name__)
 
 # Summary entries that repeat the inputs (the route's and train's names) or hold no figure.
 _NOT_FIGURES = ("method", "route", "train", "sections")
-TIMING_COLUMNS = ("model_s", "model_cached", "run_s", "worker", "warnings")
+TIMING_COLUMNS = ("model_s", "model_cached", "run_s", "worker", "machine", "warnings")
 
 
 def flatten_summary(summ: dict[str, Any]) -> dict[str, Any]:
@@ -74,6 +74,17 @@ def _done(run_dir: Path) -> dict[str, Any] | None:
         return None
 
 
+def finished(scenarios: list[Scenario], out: str | Path) -> dict[str, dict[str, Any]]:
+    """The recorded rows of the scenarios that have finished in ``out`` (a sweep's
+    results directory), by id: those a re-run into ``out`` skips."""
+    rows = {}
+    for s in scenarios:
+        row = _done(Path(out) / "runs" / s.id)
+        if row is not None:
+            rows[s.id] = row
+    return rows
+
+
 def _record(run_dir: Path, scenario: Scenario, row: dict[str, Any], result: dict[str, Any]) -> None:
     """Write a run's files; ``summary.json`` last, so that it marks a complete run."""
     for name, table in result["tables"].items():
@@ -87,7 +98,7 @@ def _record(run_dir: Path, scenario: Scenario, row: dict[str, Any], result: dict
 
 
 @contextlib.contextmanager
-def _connect(client: Client | None, scheduler: str | None, workers: int | None) -> Iterator[Client]:
+def connect(client: Client | None, scheduler: str | None, workers: int | None) -> Iterator[Client]:
     """The client to run on: the caller's, one connected to ``scheduler``, or a new local
     cluster of ``workers`` processes (one thread each), closed afterwards."""
     if client is not None:
@@ -180,12 +191,7 @@ def run(
     out = None if out is None else Path(out)
     scenarios = spec.scenarios()
     axes = spec.axes
-    rows: dict[str, dict[str, Any]] = {}
-    if out is not None:
-        for s in scenarios:
-            row = _done(out / "runs" / s.id)
-            if row is not None:
-                rows[s.id] = row
+    rows = {} if out is None else finished(scenarios, out)
     pending = list({s.id: s for s in scenarios if s.id not in rows}.values())
     log.info(
         "sweep %s: %d scenarios, %d already done, %d to run",
@@ -208,7 +214,7 @@ def _run_pending(
 ) -> None:  # fmt: skip
     """Submit the pending scenarios, and record each result as it arrives."""
     save = spec.save
-    with _connect(client, scheduler, workers) as c, _progress(progress, len(pending)) as tick:
+    with connect(client, scheduler, workers) as c, _progress(progress, len(pending)) as tick:
         from distributed import as_completed
 
         futures = []
