@@ -977,8 +977,8 @@ def eco_table(
         typer.Option(
             "--trains",
             help=_h(
-                "Trains, comma-separated, NAME or NAME:WAGONS (default: the four TTOBench trains "
-                "and class232_freight:20, loaded)."
+                "Trains, comma-separated, NAME, NAME:WAGONS or NAME:WAGONS:LOAD (default: the four "
+                "TTOBench trains and class232_freight:20:loaded)."
             ),
         ),
     ] = None,

@@ -122,10 +122,17 @@ def test_reserves_are_parsed_and_checked():
     for bad, says in (("5,abc", "not a number"), ("-5", "outside"), ("5,5", "twice"), ("1e9", "outside")):
         with pytest.raises(SettingsError, match=says):
             parse_reserves(bad, "--pareto")
-    assert eco_table.parse_trains("ttobench:NL_Intercity_VIRM6, class232_freight:20") == (
+    chosen = eco_table.parse_trains(
+        "ttobench:NL_Intercity_VIRM6, class232_freight:20,class232_freight:20:loaded"
+    )
+    assert chosen == (
         TrainChoice("ttobench:NL_Intercity_VIRM6"),
         TrainChoice("class232_freight", wagons=20),
+        TrainChoice("class232_freight", wagons=20, load="loaded"),
     )
+    # a label reads back as its train, and the default class 232 says it is loaded
+    assert eco_table.parse_trains(",".join(c.label for c in chosen)) == chosen
+    assert eco_table.default_trains()[-1].label == "class232_freight:20:loaded"
 
 
 # ---------------------------------------------------------------------- the Pareto front

@@ -128,8 +128,11 @@ class TrainChoice:
 
     @property
     def label(self) -> str:
-        """``name``, with ``:<wagons>`` where the count is set (as :func:`parse_trains` reads it)."""
-        return self.name if self.wagons is None else f"{self.name}:{self.wagons}"
+        """``name``, with ``:<wagons>`` where the count is set and ``:<load>`` where the load
+        is (as :func:`parse_trains` reads it)."""
+        if self.wagons is None:
+            return self.name
+        return f"{self.name}:{self.wagons}" + ("" if self.load is None else f":{self.load}")
 
     def load_train(self) -> Train:
         """The train, at point fidelity."""
@@ -147,12 +150,17 @@ def default_trains() -> tuple[TrainChoice, ...]:
 
 
 def parse_trains(text: str) -> tuple[TrainChoice, ...]:
-    """Trains from ``"ttobench:NL_Intercity_VIRM6,class232_freight:20"``: a name or path,
-    and after a last ``:`` a wagon count."""
+    """Trains from ``"ttobench:NL_Intercity_VIRM6,class232_freight:20:loaded"``: a name or
+    path, then optionally ``:<wagons>`` and after it ``:<load>``."""
     out = []
     for item in (p.strip() for p in text.split(",") if p.strip()):
         head, _, tail = item.rpartition(":")
-        out.append(TrainChoice(head, wagons=int(tail)) if head and tail.isdigit() else TrainChoice(item))
+        load = None
+        if head and not tail.isdigit():
+            name, _, count = head.rpartition(":")
+            if name and count.isdigit():
+                head, tail, load = name, count, tail
+        out.append(TrainChoice(head, int(tail), load) if head and tail.isdigit() else TrainChoice(item))
     if not out:
         raise SettingsError(f"--trains {text!r}: no train given")
     return tuple(out)
