@@ -734,7 +734,8 @@ ReserveOpt = Annotated[
 
 def _eco_settings(interval: float | None, max_coupler_force: float | None = None) -> Any:
     """The eco runs' settings from ``--interval`` and ``--max-coupler-force`` (``None``: the
-    defaults), for ``eco``, ``eco --pareto`` and ``eco-table`` alike."""
+    defaults), for ``eco`` and ``eco --pareto`` alike (``eco-table`` builds the same from its
+    ``--interval``, in :func:`rail_ocp.sweep.eco_table.reference_study`)."""
     from rail_ocp.ocp.eco import EcoSettings
 
     given = {"interval_m": interval, "max_coupler_force_N": max_coupler_force}
@@ -1032,7 +1033,7 @@ def eco_table(
             err_console.print(f"interrupted: the finished runs are kept in {work}; rerun to resume")
             raise typer.Exit(130) from None
         given = {"--tracks": tracks, "--trains": trains, "--interval": interval, "--workers": workers,
-                 "--scheduler": scheduler}  # fmt: skip
+                 "--scheduler": scheduler, "--work": None if work == RUN_OUT / "eco-table" else work}  # fmt: skip
         command = f"railocp eco-table --out {out} --reserves {reserves}" + "".join(
             f" {k} {v}" for k, v in given.items() if v is not None
         )
