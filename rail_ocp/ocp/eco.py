@@ -620,6 +620,22 @@ def _pin_passing(
     return ocp
 
 
+WARM_IPOPT: dict[str, Any] = {"mu_init": 1e-9, "warm_start_init_point": True}
+"""Ipopt's settings for a refinement round, started from the previous round's optimum
+(:meth:`~rail_ocp.ocp.transcription.Transcription.start_from`): on the 48.5 km
+``00_var_speed_limit_100`` with the VIRM6 its three rounds took 16, 10 and 9 iterations
+instead of 43, 45 and 47 from scratch (``mu_init`` 1e-8: 18, 15, 12; 1e-6: 23, 26, 20),
+the energy 373.9912 kWh against 373.9916."""
+WARM_IPOPT_OPTIONS: dict[str, Any] = {
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
+"""Ipopt's raw options for it: the start is pushed inside its bounds by little."""
+
+
 def _solve(
     ocp: TrainOcp,
     warm: Solution,
@@ -627,14 +643,20 @@ def _solve(
     settings: EcoSettings,
     passing: Sequence[PassingPoint] = (),
     grid: tuple[np.ndarray, list[int], list[float]] | None = None,
+    start: tuple[Any, NlpResult] | None = None,
 ) -> tuple[Any, NlpResult]:
     """Transcribe ``ocp`` on its grid and solve it from ``warm``. In distance mode
     ``grid`` (the intervals' lengths, the pinned nodes and their chainages, as
-    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``."""
+    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``;
+    ``start`` (a transcription on a coarser grid and its optimum) replaces ``warm`` as
+    the starting point by its primal-dual point, and Ipopt starts from it
+    (:data:`WARM_IPOPT`)."""
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
+    if start is not None:
+        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
     if ocp.in_distance:
         sigma = _sigma_m(warm, settings.rest_speed_mps)
         length_m = float(sigma[-1])
@@ -658,7 +680,10 @@ def _solve(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
         tr.grid = tr_grid
-        w0 = _guess_along(tr, warm, settings.rest_speed_mps)
+        if start is None:
+            w0 = _guess_along(tr, warm, settings.rest_speed_mps)
+        else:
+            w0, lam_w0, lam_g0 = tr.start_from(*start)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
         nodes = np.arange(n + 1) * warm.time_s[-1] / n
@@ -666,7 +691,10 @@ def _solve(
         tr = transcribe(ocp, n, nominal_s / n, settings.degree, ipopt)
         w0 = _guess_on_grid(tr, warm, warm.time_s[-1])
     t0 = time.perf_counter()
-    res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}")
+    if start is None:
+        res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}")
+    else:
+        res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}", lam_w0=lam_w0, lam_g0=lam_g0)
     tr.solve_time_s = time.perf_counter() - t0
     return tr, res
 
@@ -1096,7 +1124,8 @@ def _refine(
         first = np.concatenate([[0], np.cumsum(factor)])
         grid = (np.repeat(actual / factor, factor), [int(first[k]) for k in nodes], chainages)
         nominal_s = float(res.time_s[-1])
-        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid)
+        start = (tr, res) if tr.pointwise else None
+        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid, start)
     return tr, res, rounds
 
 

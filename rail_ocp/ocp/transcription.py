@@ -91,7 +91,9 @@ class NlpResult:
     controls, the track voltage at every column (the first column: the first point's
     control). With a drive voltage (:meth:`TrainOcp.drive_voltage`), ``voltage_V`` holds
     the drive voltage ``u``. ``aux``: the auxiliary controls (:meth:`TrainOcp.control`),
-    one row each, per point or per interval as the brake.
+    one row each, per point or per interval as the brake. ``w``, ``lam_w``, ``lam_g``: the
+    NLP's own (scaled) variables and Ipopt's multipliers of their bounds and of the
+    constraints, to start another solve from (:meth:`Transcription.start_from`).
     """
 
     states: np.ndarray
@@ -105,6 +107,9 @@ class NlpResult:
     column_time_s: np.ndarray | None = None
     column_voltage_V: np.ndarray | None = None
     aux: np.ndarray | None = None
+    w: np.ndarray | None = None
+    lam_w: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
 
 
 class _Progress(ca.Callback):
@@ -670,6 +675,114 @@ class Transcription:
         parts.append(np.asarray(time_factors, dtype=float))
         return np.concatenate(parts)
 
+    def _point_sigma(self, time_factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every state column's coordinate (time, or sigma) at the given factors, and every
+        column's quadrature weight (a Radau point's ``b_j h_k``; the first column: the
+        last point's weight of the first interval)."""
+        h_k = self.h_k * np.asarray(time_factors)[self.interval_factor_index]
+        starts = np.concatenate([[0.0], np.cumsum(h_k[:-1])])
+        _, _, b_vec = collocation_coefficients(self.d)
+        at = (starts[:, None] + h_k[:, None] * self.tau[None, 1:]).ravel()
+        weight = (h_k[:, None] * b_vec[None, :]).ravel()
+        return np.concatenate([[0.0], at]), np.concatenate([[weight[self.d - 1]], weight])
+
+    def _polynomial_at(self, z: np.ndarray, time_factors: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """The collocation polynomials of the state columns ``z`` (rows: states) at the
+        coordinates ``at`` (each in the interval that holds it)."""
+        h_k = self.h_k * np.asarray(time_factors)[self.interval_factor_index]
+        starts = np.concatenate([[0.0], np.cumsum(h_k[:-1])])
+        k = np.clip(np.searchsorted(starts, at, side="right") - 1, 0, self.n_int - 1)
+        tau = (at - starts[k]) / h_k[k]
+        basis = np.ones((self.d + 1, at.size))
+        for r in range(self.d + 1):
+            for q in range(self.d + 1):
+                if q != r:
+                    basis[r] *= (tau - self.tau[q]) / (self.tau[r] - self.tau[q])
+        cols = self.d * k[None, :] + np.arange(self.d + 1)[:, None]  # (d + 1, points)
+        return np.einsum("rp,irp->ip", basis, z[:, cols])
+
+    def start_from(
+        self, other: Transcription, result: NlpResult
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The primal-dual point ``(w, lam_w, lam_g)`` of ``result``, an optimum of
+        ``other`` (the same declaration, pointwise controls, on a grid this one refines:
+        the same segments, this grid's nominal lengths ``other``'s actual ones), carried
+        onto this grid for a warm start.
+
+        The states are the old collocation polynomials at the new columns; every other
+        quantity is interpolated linearly along the coordinate (time or sigma), channel by
+        channel (a control, a residual's state, a path constraint), as a density: the
+        collocation residuals' multipliers over their point's Radau weight ``b_j`` (they
+        estimate the costate), the path constraints' and the bounds'
+        multipliers over ``b_j h_k`` (they scale with the quadrature weight, as the
+        integrand they balance). Where the grids agree the values are copied. The state
+        scales may differ: the variables and multipliers are carried unscaled. The
+        segments' factors start at 1 (this grid's lengths are the optimum's), the events'
+        multipliers are copied."""
+        if not (self.pointwise and other.pointwise) or self.n_segments != other.n_segments:
+            raise InverseError("a warm start between grids needs pointwise controls and the same segments")
+        if result.w is None or result.lam_w is None or result.lam_g is None:
+            raise InverseError("a warm start between grids needs the optimum's multipliers")
+        old_lay, new_lay = other.layout, self.layout
+        nx, d = self.nx, self.d
+        old_at, old_weight = other._point_sigma(result.time_factors)
+        new_at, new_weight = self._point_sigma(np.ones(self.n_segments))
+        _, _, b_vec = collocation_coefficients(d)
+
+        def carry(
+            values: np.ndarray, old_w: np.ndarray, new_w: np.ndarray, at_old: np.ndarray, at_new: np.ndarray
+        ) -> np.ndarray:
+            """Rows of ``values`` (one channel each) at ``at_old``, as densities per weight."""
+            return np.vstack([np.interp(at_new, at_old, row / old_w) * new_w for row in values])
+
+        w = np.zeros(new_lay.nw)
+        lam_w = np.zeros(new_lay.nw)
+        # states at every column, unscaled (the multipliers of scaled variables scale with them)
+        ratio = self.scale / other.scale
+        z_old = result.w[: old_lay.nz].reshape(nx, -1, order="F")
+        lz_old = result.lam_w[: old_lay.nz].reshape(nx, -1, order="F")
+        w[: new_lay.nz] = (other._polynomial_at(z_old, result.time_factors, new_at) / ratio[:, None]).ravel(
+            order="F"
+        )
+        lz = carry(lz_old, old_weight, new_weight, old_at, new_at) * ratio[:, None]
+        lam_w[: new_lay.nz] = lz.ravel(order="F")
+        # the controls at every Radau point: voltage, brake, then the auxiliary controls
+        split = 1 + int(self.braked)
+        old_first = old_lay.nz + old_lay.nv + old_lay.nb
+
+        def controls(values: np.ndarray) -> np.ndarray:
+            own = values[old_lay.nz : old_first].reshape(split, -1)
+            aux = values[old_first : old_lay.factor_start].reshape(old_lay.n_aux, own.shape[1], order="F")
+            return np.vstack([own, aux])
+
+        old_ctrl, old_lctrl = controls(result.w), controls(result.lam_w)
+        pts_old, pts_new = old_at[1:], new_at[1:]
+        ctrl = carry(old_ctrl, np.ones_like(pts_old), np.ones_like(pts_new), pts_old, pts_new)
+        lctrl = carry(old_lctrl, old_weight[1:], new_weight[1:], pts_old, pts_new)
+        first = new_lay.nz + new_lay.nv + new_lay.nb
+        for rows, target in ((ctrl, w), (lctrl, lam_w)):
+            target[new_lay.nz : first] = rows[:split].ravel()
+            target[first : new_lay.factor_start] = rows[split:].ravel(order="F")
+        w[new_lay.factor_start :] = 1.0
+        # the constraints: each interval's residuals (state i at point j), then its path
+        # inequalities (m per point), then the events
+        nres, n_eq = self._n_res, nx * d
+        m = (nres - n_eq) // d
+
+        def rows_of(lam: np.ndarray, n_int: int) -> tuple[np.ndarray, np.ndarray]:
+            block = lam[: nres * n_int].reshape(n_int, nres)
+            res = block[:, :n_eq].reshape(n_int * d, nx).T  # state i at every point, in order
+            ineq = block[:, n_eq:].reshape(n_int * d, m).T
+            return res, ineq
+
+        res_old, ineq_old = rows_of(result.lam_g, other.n_int)
+        b_old, b_new = np.tile(b_vec, other.n_int), np.tile(b_vec, self.n_int)
+        res_new = carry(res_old, b_old, b_new, pts_old, pts_new) * ratio[:, None]
+        ineq_new = carry(ineq_old, old_weight[1:], new_weight[1:], pts_old, pts_new)
+        block = np.hstack([res_new.T.reshape(self.n_int, n_eq), ineq_new.T.reshape(self.n_int, nres - n_eq)])
+        lam_g = np.concatenate([block.ravel(), result.lam_g[nres * other.n_int :]])
+        return w, lam_w, lam_g
+
     def solve(
         self,
         w0: np.ndarray,
@@ -677,9 +790,12 @@ class Transcription:
         t0_s: float = 0.0,
         event_positions_m: np.ndarray | None = None,
         where: str = "",
+        lam_w0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
     ) -> NlpResult:
-        """Solve from the guess ``w0`` (clipped into the bounds); ``where`` names the
-        horizon in the error message.
+        """Solve from the guess ``w0`` (clipped into the bounds), and from the multipliers
+        ``lam_w0``, ``lam_g0`` if given (used by Ipopt with ``warm_start_init_point``);
+        ``where`` names the horizon in the error message.
 
         Raises
         ------
@@ -691,6 +807,9 @@ class Transcription:
         )
         lay = self.layout
         w0 = np.clip(w0, bounds.lbw, bounds.ubw)
+        duals = {} if lam_w0 is None else {"lam_x0": lam_w0}
+        if lam_g0 is not None:
+            duals["lam_g0"] = lam_g0
         with interruptible():  # Ctrl-C in Ipopt is a KeyboardInterrupt, not a failed solve
             sol = self.solver(
                 x0=w0,
@@ -699,6 +818,7 @@ class Transcription:
                 ubx=bounds.ubw,
                 lbg=bounds.lbg,
                 ubg=bounds.ubg,
+                **duals,
             )
         st = self.solver.stats()
         if not st["success"]:
@@ -747,6 +867,9 @@ class Transcription:
             column_time_s=column_time_s,
             column_voltage_V=column_voltage_V,
             aux=aux,
+            w=wopt,
+            lam_w=np.array(sol["lam_x"]).ravel(),
+            lam_g=np.array(sol["lam_g"]).ravel(),
         )
 
 
