@@ -73,6 +73,14 @@ SMOOTH_MIN_W = 1e3
 of speed for the force term)."""
 
 
+MUMPS_MEM_PERCENT = 5
+"""MUMPS's workspace beyond its own estimate, in percent (Ipopt's default: 1000, 52 MB
+allocated and touched at every factorization of the 48.5 km benchmark's KKT matrix; Ipopt
+raises it itself if MUMPS runs short). On that NLP's first solve, alternating in one
+process on the loaded machine, medians of 6: 1.56 against 1.78 s of CPU (5 reps: 1.27
+against 1.56 s), the same 41 iterations and objective to the last digit."""
+
+
 @settings_dataclass
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
@@ -130,9 +138,12 @@ class EcoSettings:
         speed, is halved and the problem solved again from the optimum.
     refinement_rounds
         At most this many such rounds (trains of one body only: with couplers, the
-        intervals do not resolve the wagons' oscillations, and the NLP is far costlier).
+        intervals do not resolve the wagons' oscillations, and the NLP is far costlier),
+        each started from the previous round's optimum, multipliers included
+        (:data:`WARM_IPOPT`).
     ipopt
-        Ipopt's settings.
+        Ipopt's settings for the first solve (``mu_init`` 0.1 from the stretched flat-out
+        run), with MUMPS's workspace at :data:`MUMPS_MEM_PERCENT`.
     """
 
     independent: Literal["distance", "time"] = "distance"
@@ -150,7 +161,11 @@ class EcoSettings:
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
-            tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
+            tol=1e-8,
+            max_iter=3000,
+            mu_init=0.1,
+            warm_start_init_point=False,
+            options={"mumps_mem_percent": MUMPS_MEM_PERCENT},
         )
     )
 

@@ -222,17 +222,17 @@ class _Layout:
         """``local[:, k]``: the global indices of interval k's local variables."""
         nx, d, nz, nv = self.nx, self.degree, self.nz, self.nv
         nzk, nvk, nbk, nak = nx * (d + 1), self.nvk, self.nbk, self.nak
-        seg = self.segment_of()
         v_step = d if self.pointwise else 1
-        out = np.empty((self.nloc, self.n_int), dtype=np.int64)
-        for k in range(self.n_int):
-            out[:nzk, k] = nx * k * d + np.arange(nzk)
-            out[nzk : nzk + nvk, k] = nz + v_step * k + np.arange(nvk)
-            out[nzk + nvk : nzk + nvk + nbk, k] = nz + nv + nbk * k + np.arange(nbk)
-            first = nzk + nvk + nbk
-            out[first : first + nak, k] = nz + nv + self.nb + nak * k + np.arange(nak)
-            out[-1, k] = self.factor_start + seg[k]
-        return out
+        k = np.arange(self.n_int)[None, :]
+        return np.vstack(
+            [
+                nx * d * k + np.arange(nzk)[:, None],
+                nz + v_step * k + np.arange(nvk)[:, None],
+                nz + nv + nbk * k + np.arange(nbk)[:, None],
+                nz + nv + self.nb + nak * k + np.arange(nak)[:, None],
+                self.factor_start + self.segment_of()[None, :],
+            ]
+        ).astype(np.int64)
 
 
 class Transcription:
