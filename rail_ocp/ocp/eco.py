@@ -637,18 +637,24 @@ def _pin_passing(
 
 WARM_IPOPT: dict[str, Any] = {"mu_init": 1e-9, "warm_start_init_point": True}
 """Ipopt's settings for a refinement round, started from the previous round's optimum
-(:meth:`~rail_ocp.ocp.transcription.Transcription.start_from`): on the 48.5 km
-``00_var_speed_limit_100`` with the VIRM6 its three rounds took 16, 10 and 9 iterations
-instead of 43, 45 and 47 from scratch (``mu_init`` 1e-8: 18, 15, 12; 1e-6: 23, 26, 20),
-the energy 373.9912 kWh against 373.9916."""
+(:meth:`~rail_ocp.ocp.transcription.Transcription.start_from`), with
+:data:`WARM_IPOPT_OPTIONS`. Iterations of the three rounds (one process, the same machine),
+on ``00_var_speed_limit_100`` with the VIRM6 at 1541 s, and on ``00_var_speed_limit_wind``
+with the FLIRT at a 10 % reserve: from scratch (``mu_init`` 0.1) 43, 45, 47 and 32, 36, 40;
+warm, ``mu_init`` 1e-9 and every push 1e-9: 16, 10, 9 and 30, 29, 24; with the slacks
+pushed to 1e-4: 10, 10, 9 and 25, 22, 20 (1e-5: 14, 10, 9 and 26, 25, 20; everything at
+1e-3: 11, 12, 10 and 24, 25, 23; ``mu_init`` 1e-7: 14, 15, 18 and 26, 22, 18; 1e-6 on
+the first line: 23, 26, 20). The energies agree to 1e-7 (373.99125, 72.34529 kWh)."""
 WARM_IPOPT_OPTIONS: dict[str, Any] = {
     "warm_start_bound_push": 1e-9,
     "warm_start_bound_frac": 1e-9,
-    "warm_start_slack_bound_push": 1e-9,
-    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-4,
+    "warm_start_slack_bound_frac": 1e-4,
     "warm_start_mult_bound_push": 1e-9,
 }
-"""Ipopt's raw options for it: the start is pushed inside its bounds by little."""
+"""Ipopt's raw options for it: the variables are pushed inside their bounds by little, the
+inequalities' slacks by more (the refined intervals' constraints start violated, and slacks
+at 1e-9 cut the first steps to 1e-3 of their length)."""
 
 
 def _solve(
