@@ -239,11 +239,12 @@ def main() -> None:
             for n, tree in enumerate(trees):
                 wall, _, cpu = _run(eco_cmd, tree)
                 eco_runs[n].append((wall, cpu))
+                if n == 0:  # this checkout's summary: a compared tree writes to the same folder
+                    summary = json.loads((Path(tmp) / "eco_summary.json").read_text())
             wall, _, cpu = _run(floor_cmd)
             floor_s.append(wall)
             floor_cpu.append(cpu)
         load_after = os.getloadavg()
-        summary = json.loads((Path(tmp) / "eco_summary.json").read_text())
 
     eco_s = [w for w, _ in eco_runs[0]]
     eco_cpu = [c for _, c in eco_runs[0]]
