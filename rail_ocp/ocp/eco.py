@@ -73,6 +73,14 @@ SMOOTH_MIN_W = 1e3
 of speed for the force term)."""
 
 
+MUMPS_MEM_PERCENT = 5
+"""MUMPS's workspace beyond its own estimate, in percent (Ipopt's default: 1000, 52 MB
+allocated and touched at every factorization of the 48.5 km benchmark's KKT matrix; Ipopt
+raises it itself if MUMPS runs short). On that NLP's first solve, alternating in one
+process on the loaded machine, medians of 6: 1.56 against 1.78 s of CPU (5 reps: 1.27
+against 1.56 s), the same 41 iterations and objective to the last digit."""
+
+
 @settings_dataclass
 class EcoSettings:
     """The grid and the solver of an eco or minimum-time run.
@@ -130,9 +138,12 @@ class EcoSettings:
         speed, is halved and the problem solved again from the optimum.
     refinement_rounds
         At most this many such rounds (trains of one body only: with couplers, the
-        intervals do not resolve the wagons' oscillations, and the NLP is far costlier).
+        intervals do not resolve the wagons' oscillations, and the NLP is far costlier),
+        each started from the previous round's optimum, multipliers included
+        (:data:`WARM_IPOPT`).
     ipopt
-        Ipopt's settings.
+        Ipopt's settings for the first solve (``mu_init`` 0.1 from the stretched flat-out
+        run), with MUMPS's workspace at :data:`MUMPS_MEM_PERCENT`.
     """
 
     independent: Literal["distance", "time"] = "distance"
@@ -150,7 +161,11 @@ class EcoSettings:
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
-            tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
+            tol=1e-8,
+            max_iter=3000,
+            mu_init=0.1,
+            warm_start_init_point=False,
+            options={"mumps_mem_percent": MUMPS_MEM_PERCENT},
         )
     )
 
@@ -633,6 +648,28 @@ def _pin_passing(
     return ocp
 
 
+WARM_IPOPT: dict[str, Any] = {"mu_init": 1e-9, "warm_start_init_point": True}
+"""Ipopt's settings for a refinement round, started from the previous round's optimum
+(:meth:`~rail_ocp.ocp.transcription.Transcription.start_from`), with
+:data:`WARM_IPOPT_OPTIONS`. Iterations of the three rounds (one process, the same machine),
+on ``00_var_speed_limit_100`` with the VIRM6 at 1541 s, and on ``00_var_speed_limit_wind``
+with the FLIRT at a 10 % reserve: from scratch (``mu_init`` 0.1) 43, 45, 47 and 32, 36, 40;
+warm, ``mu_init`` 1e-9 and every push 1e-9: 16, 10, 9 and 30, 29, 24; with the slacks
+pushed to 1e-4: 10, 10, 9 and 25, 22, 20 (1e-5: 14, 10, 9 and 26, 25, 20; everything at
+1e-3: 11, 12, 10 and 24, 25, 23; ``mu_init`` 1e-7: 14, 15, 18 and 26, 22, 18; 1e-6 on
+the first line: 23, 26, 20). The energies agree to 1e-7 (373.99125, 72.34529 kWh)."""
+WARM_IPOPT_OPTIONS: dict[str, Any] = {
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-4,
+    "warm_start_slack_bound_frac": 1e-4,
+    "warm_start_mult_bound_push": 1e-9,
+}
+"""Ipopt's raw options for it: the variables are pushed inside their bounds by little, the
+inequalities' slacks by more (the refined intervals' constraints start violated, and slacks
+at 1e-9 cut the first steps to 1e-3 of their length)."""
+
+
 def _solve(
     ocp: TrainOcp,
     warm: Solution,
@@ -640,14 +677,20 @@ def _solve(
     settings: EcoSettings,
     passing: Sequence[PassingPoint] = (),
     grid: tuple[np.ndarray, list[int], list[float]] | None = None,
+    start: tuple[Any, NlpResult] | None = None,
 ) -> tuple[Any, NlpResult]:
     """Transcribe ``ocp`` on its grid and solve it from ``warm``. In distance mode
     ``grid`` (the intervals' lengths, the pinned nodes and their chainages, as
-    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``."""
+    :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``;
+    ``start`` (a transcription on a coarser grid and its optimum) replaces ``warm`` as
+    the starting point by its primal-dual point, and Ipopt starts from it
+    (:data:`WARM_IPOPT`)."""
     from rail_ocp.ocp.defaults import resolve_ipopt
 
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
+    if start is not None:
+        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
     if ocp.in_distance:
         sigma = _sigma_m(warm, settings.rest_speed_mps)
         length_m = float(sigma[-1])
@@ -671,7 +714,10 @@ def _solve(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
         tr.grid = tr_grid
-        w0 = _guess_along(tr, warm, settings.rest_speed_mps)
+        if start is None:
+            w0 = _guess_along(tr, warm, settings.rest_speed_mps)
+        else:
+            w0, lam_w0, lam_g0 = tr.start_from(*start)
     else:
         n = max(int(np.ceil(nominal_s / settings.interval_s)), 4)
         nodes = np.arange(n + 1) * warm.time_s[-1] / n
@@ -679,7 +725,10 @@ def _solve(
         tr = transcribe(ocp, n, nominal_s / n, settings.degree, ipopt)
         w0 = _guess_on_grid(tr, warm, warm.time_s[-1])
     t0 = time.perf_counter()
-    res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}")
+    if start is None:
+        res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}")
+    else:
+        res = tr.solve(w0, tr.bounds(), where=f" on {ocp.model.route.name}", lam_w0=lam_w0, lam_g0=lam_g0)
     tr.solve_time_s = time.perf_counter() - t0
     return tr, res
 
@@ -1109,7 +1158,8 @@ def _refine(
         first = np.concatenate([[0], np.cumsum(factor)])
         grid = (np.repeat(actual / factor, factor), [int(first[k]) for k in nodes], chainages)
         nominal_s = float(res.time_s[-1])
-        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid)
+        start = (tr, res) if tr.pointwise else None
+        tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid, start)
     return tr, res, rounds
 
 
