@@ -39,8 +39,14 @@ def _assert_round_trip(result: eco.EcoResult) -> None:
     assert result.summary["ipopt_status"] == "Solve_Succeeded"
     assert abs(rt["arrival_time_difference"]) <= TOLERANCE, rt
     assert abs(rt["energy_difference"]) <= TOLERANCE, rt
-    # compared close to the finish, not on a stretch that leaves the stop out
-    assert rt["compared_up_to_m"] <= 10.0
+    # compared at the last node before the cut (1 m plus 1e-4 of the run), not on a stretch
+    # that leaves the stop out: at most one of the finest intervals (the end refinement's)
+    # before it; a fixed 10 m failed on the 48.5 km lines, whose cut alone is 5.9 m
+    settings = eco.EcoSettings()
+    finest_m = settings.interval_m / 2**settings.end_refinement
+    length_m = result.frame["position_m"].iloc[-1] - result.frame["position_m"].iloc[0]
+    cut_m = eco.ROUNDTRIP_SHORT_M + eco.ROUNDTRIP_SHORT_FRACTION * length_m
+    assert rt["compared_up_to_m"] <= cut_m + finest_m, (rt["compared_up_to_m"], cut_m, finest_m)
 
 
 @pytest.mark.parametrize(
