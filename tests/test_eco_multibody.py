@@ -196,3 +196,29 @@ def test_the_windows_give_the_single_nlps_energy(windowed):
     0.2 % (measured: +0.10 %)."""
     _, _, single, windows = windowed
     assert windows.summary["energy_kWh"] == pytest.approx(single["energy_kWh"], rel=2e-3)
+
+
+class _Transcribed(Exception):
+    """Raised by the stand-in transcription once it has seen Ipopt's settings."""
+
+
+@pytest.mark.parametrize(("fidelity", "coupled"), [("point", False), ("vehicle", True)])
+def test_a_train_with_couplers_starts_the_barrier_at_coupled_mu_init(monkeypatch, fidelity, coupled):
+    """Ipopt's barrier starts at ``EcoSettings.coupled_mu_init`` for a train with couplers
+    (at 0.1 its many inactive coupler and adhesion inequalities drive the first iterates to
+    the slowest run allowed) and at ``ipopt.mu_init`` for a train of one body."""
+    seen = {}
+
+    def transcribe(ocp, n, h, degree, ipopt, *args, **kwargs):
+        seen["mu_init"] = ipopt.mu_init
+        raise _Transcribed
+
+    monkeypatch.setattr(eco, "transcribe", transcribe)
+    model = _model(fidelity)
+    settings = eco.EcoSettings(coupled_mu_init=3e-5)
+    flat = eco.flat_out_run(model, settings.limit_width_m)
+    t_s = float(flat.time_s[-1])
+    with pytest.raises(_Transcribed):
+        eco._solve(eco.minimum_time_problem(model, settings, t_s), quasi_static(model, flat), t_s, settings)
+    assert seen["mu_init"] == (3e-5 if coupled else settings.ipopt.mu_init)
+    assert settings.ipopt.mu_init != 3e-5

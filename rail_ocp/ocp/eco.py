@@ -131,6 +131,14 @@ class EcoSettings:
     refinement_rounds
         At most this many such rounds (trains of one body only: with couplers, the
         intervals do not resolve the wagons' oscillations, and the NLP is far costlier).
+    coupled_mu_init
+        Ipopt's initial barrier parameter for a train of many bodies (with links), in
+        place of ``ipopt.mu_init``: its coupler and adhesion inequalities (one per coupler
+        and per driven axle at every point, far from binding) make the barrier at 0.1
+        outweigh the objective, and the first iterations slow the train down to the
+        longest horizon allowed (the class 232 with 10 wagons on the first 4 km of
+        CH_StGallen_Wil: 139 minimum-time iterations at 0.1, 56 at 1e-3, 34 at 1e-4, 49
+        at 1e-6; the eco problem 28 at 0.1 and at 1e-4; ``docs/performance.md``).
     ipopt
         Ipopt's settings.
     """
@@ -148,6 +156,7 @@ class EcoSettings:
     couplers_limited: bool = True
     defect_tolerance: PositiveFloat = 2e-5
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
+    coupled_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8, max_iter=3000, mu_init=0.1, warm_start_init_point=False
@@ -635,6 +644,8 @@ def _solve(
 
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
+    if ocp.model.train.links:
+        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
     if ocp.in_distance:
         sigma = _sigma_m(warm, settings.rest_speed_mps)
         length_m = float(sigma[-1])
