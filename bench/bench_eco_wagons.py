@@ -16,7 +16,10 @@ What is measured, per number of wagons
   peak coupler force;
 * the same consist at point fidelity, one body, on the same line at the same trip time:
   its energy, and the vehicle fidelity's energy relative to it (``energy_vs_point``; the
-  fidelities agree to 0.5 % where no coupler limit binds);
+  fidelities agree to 0.5 % where no coupler limit binds), the point train's grid refined
+  by its defects as ``railocp eco`` does for one body, and on the grid the vehicle fidelity
+  gets (``energy_vs_point_same_grid``, ``refinement_rounds=0``): the fidelities' own
+  difference, without the coarser grid's error;
 * with ``--baseline-mu M``: each case again with ``EcoSettings.coupled_mu_init = M``
   (0.1: the barrier start every train had before), run right after it in the same process.
 
@@ -77,6 +80,9 @@ def _case(route, wagons: int, reserve: float, mu_init: float | None) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s = result.summary
     point = eco.solve_eco(point_model(model), settings, trip_time_s=s["trip_time_limit_s"]).summary
+    # the point train on the grid the vehicle fidelity gets (no refinement by the defect)
+    same_grid = replace(settings, refinement_rounds=0)
+    point_grid = eco.solve_eco(point_model(model), same_grid, trip_time_s=s["trip_time_limit_s"]).summary
     return {
         "route": route.name,
         "km": (route.length_m - route.start_rear_position_m) / 1000.0,
@@ -100,6 +106,8 @@ def _case(route, wagons: int, reserve: float, mu_init: float | None) -> dict:
         "roundtrip_energy": s["roundtrip"].get("energy_rel_error"),
         "point_energy_kWh": point["energy_kWh"],
         "energy_vs_point": s["energy_kWh"] / point["energy_kWh"] - 1.0,
+        "point_same_grid_energy_kWh": point_grid["energy_kWh"],
+        "energy_vs_point_same_grid": s["energy_kWh"] / point_grid["energy_kWh"] - 1.0,
         "seconds_per_km": wall / ((route.length_m - route.start_rear_position_m) / 1000.0),
     }
 
