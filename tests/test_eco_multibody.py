@@ -222,3 +222,11 @@ def test_a_train_with_couplers_starts_the_barrier_at_coupled_mu_init(monkeypatch
         eco._solve(eco.minimum_time_problem(model, settings, t_s), quasi_static(model, flat), t_s, settings)
     assert seen["mu_init"] == (3e-5 if coupled else settings.ipopt.mu_init)
     assert settings.ipopt.mu_init != 3e-5
+
+
+@pytest.mark.parametrize("value", [0.0, -1e-4, float("nan"), float("inf")])
+def test_coupled_mu_init_must_be_a_positive_number(value):
+    from rail_ocp.errors import SettingsError
+
+    with pytest.raises(SettingsError, match="coupled_mu_init"):
+        eco.EcoSettings(coupled_mu_init=value)
