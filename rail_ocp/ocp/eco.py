@@ -141,6 +141,14 @@ class EcoSettings:
         intervals do not resolve the wagons' oscillations, and the NLP is far costlier),
         each started from the previous round's optimum, multipliers included
         (:data:`WARM_IPOPT`).
+    coupled_mu_init
+        Ipopt's initial barrier parameter for a train of many bodies (with links), in
+        place of ``ipopt.mu_init``: its coupler and adhesion inequalities (one per coupler
+        and per driven axle at every point, far from binding) make the barrier at 0.1
+        outweigh the objective, and the first iterations slow the train down to the
+        longest horizon allowed (the class 232 with 10 wagons on the first 4 km of
+        CH_StGallen_Wil: 139 minimum-time iterations at 0.1, 56 at 1e-3, 34 at 1e-4, 49
+        at 1e-6; the eco problem 28 at 0.1 and at 1e-4; ``docs/performance.md``).
     ipopt
         Ipopt's settings for the first solve (``mu_init`` 0.1 from the stretched flat-out
         run), with MUMPS's workspace at :data:`MUMPS_MEM_PERCENT`.
@@ -159,6 +167,7 @@ class EcoSettings:
     couplers_limited: bool = True
     defect_tolerance: PositiveFloat = 2e-5
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
+    coupled_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8,
@@ -689,6 +698,8 @@ def _solve(
 
     ocp.scale_states_like(warm)
     ipopt = resolve_ipopt(settings.ipopt, ocp.model)
+    if ocp.model.train.links:
+        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
     if start is not None:
         ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
     if ocp.in_distance:
