@@ -541,10 +541,10 @@ def test_multibody_inverse_on_a_full_scale_line():
     not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2,
     reason="the windows are shared between processes only on Linux with two cores",
 )
-def test_two_processes_give_the_one_process_answer():
-    # The windows shared between two processes (a forked one from near the journey's
-    # middle, joined where the two agree) give the answer of one process: one loaded
-    # wagon on the whole line, about 5 s each.
+def _one_and_two_processes() -> dict:
+    """The inverse on CH_StGallen_Wil in one process and in two; run in a fresh
+    interpreter (the split forks only a single-threaded process, and a test module that ran
+    a Dask cluster before leaves threads behind)."""
     from rail_ocp.ocp.inverse import CollocationSettings, solve_inverse
 
     model = TrainModel(
@@ -554,21 +554,43 @@ def test_two_processes_give_the_one_process_answer():
     )
     one = solve_inverse(model, collocation=CollocationSettings(parallel=False))
     two = solve_inverse(model, collocation=CollocationSettings(parallel=True), warm_start=one.warm_start)
-    assert "split_window" not in one.stats
-    assert two.stats["split_window"] > 1
-    assert two.stats["joined_after_window"] is not None
-    assert two.stats["join_difference"] <= 1.0
-    assert two.stats["windows"] == one.stats["windows"]
-    assert abs(two.roundtrip.journey_time_s - one.roundtrip.journey_time_s) < 0.5
-    assert two.stats["tracking_rms_mps"] == pytest.approx(one.stats["tracking_rms_mps"], rel=0.02)
-    assert two.stats["roundtrip_speed_difference_max_mps"] < 0.05
+    front = model.train.front_index
+    return {
+        name: {
+            "stats": res.stats,
+            "journey_time_s": res.roundtrip.journey_time_s,
+            "front_m": np.asarray(res.nlp.positions_m[front]),
+            "speed_mps": np.asarray(res.nlp.speed_mps),
+        }
+        for name, res in (("one", one), ("two", two))
+    }
+
+
+def test_two_processes_give_the_one_process_answer():
+    # The windows shared between two processes (a forked one from near the journey's
+    # middle, joined where the two agree) give the answer of one process: one loaded
+    # wagon on the whole line, about 5 s each.
+    import concurrent.futures
+    import multiprocessing
+
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        runs = pool.submit(_one_and_two_processes).result()
+    one, two = runs["one"], runs["two"]
+    assert "split_window" not in one["stats"]
+    assert two["stats"]["split_window"] > 1
+    assert two["stats"]["joined_after_window"] is not None
+    assert two["stats"]["join_difference"] <= 1.0
+    assert two["stats"]["windows"] == one["stats"]["windows"]
+    assert abs(two["journey_time_s"] - one["journey_time_s"]) < 0.5
+    assert two["stats"]["tracking_rms_mps"] == pytest.approx(one["stats"]["tracking_rms_mps"], rel=0.02)
+    assert two["stats"]["roundtrip_speed_difference_max_mps"] < 0.05
     # the two speed histories, by position, differ by no more than the join allows (the
     # speeds within 1e-3 of their scale; measured: 0.004 m/s at most)
-    for res in (one, two):
-        res.front_m = res.nlp.positions_m[model.train.front_index]
-    grid = np.linspace(100.0, min(one.front_m[-1], two.front_m[-1]), 3000)
-    gap = np.interp(grid, one.front_m, one.nlp.speed_mps) - np.interp(grid, two.front_m, two.nlp.speed_mps)
-    assert np.max(np.abs(gap)) < 1e-3 * float(np.max(one.nlp.speed_mps))
+    grid = np.linspace(100.0, min(one["front_m"][-1], two["front_m"][-1]), 3000)
+    gap = np.interp(grid, one["front_m"], one["speed_mps"]) - np.interp(
+        grid, two["front_m"], two["speed_mps"]
+    )
+    assert np.max(np.abs(gap)) < 1e-3 * float(np.max(one["speed_mps"]))
 
 
 def _fake_windows(rate: float, fail_second: bool = False, pause_s: float = 0.0):
