@@ -258,24 +258,18 @@ def _common(ocp: TrainOcp, settings: EcoSettings) -> None:
         accel = model.ode_with_brake(ocp.x, ocp.voltage_V, ocp.brake_N, ocp.p)[ocp.speed_index]
         ocp.subject_to(accel, upper=lim.acceleration_max_mps2, scale=lim.acceleration_max_mps2)
     ocp.free_final_time((0.3, 3.0))
-    if ocp.in_distance and train.current_max_A is not None and _motors_alike(model):
+    try:  # a train whose motors are alike, with a current limit
+        pt: PointTrain | None = PointTrain.of(model)
+    except SettingsError:
+        pt = None
+    if ocp.in_distance and pt is not None and train.current_max_A is not None:
         # the control is the voltage over the back-emf: it sets the current, so the force
         # does not fall as the speed rises across an interval (a force-controlled train).
         # The track voltage is the same for every motor, so this is a change of variable
         # whatever the fidelity; with raw voltages the class 232's six motors (L/R = 0.5 s)
         # rang from point to point at the current limit (95, 37, 115, 81 V) and the
         # refinement cut 233 intervals into 1,556.
-        pt = PointTrain.of(model)
         ocp.drive_voltage(pt.emf_V_per_mps * ocp.speed_mps, pt.resistance_ohm * train.current_max_A)
-
-
-def _motors_alike(model: TrainModel) -> bool:
-    """Whether the train's motors are alike (the condition of :meth:`PointTrain.of`)."""
-    try:
-        PointTrain.of(model)
-    except SettingsError:
-        return False
-    return True
 
 
 STOP_SPEED_MPS = 0.1
