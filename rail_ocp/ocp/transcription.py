@@ -33,6 +33,7 @@ template that is never mutated; :meth:`Transcription.bounds` gives each solve it
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass
@@ -51,8 +52,11 @@ __all__ = ["Bounds", "NlpResult", "Transcription", "collocation_coefficients", "
 log = logging.getLogger(__name__)
 
 
+@functools.cache
 def collocation_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Radau points (with 0 first), derivative matrix C (d+1 x d) and quadrature weights B (d)."""
+    """Radau points (with 0 first), derivative matrix C (d+1 x d) and quadrature weights B (d),
+    read-only: computed once per degree (an eco run asks for them about a dozen times, 2 ms
+    each)."""
     tau = np.append(0.0, ca.collocation_points(degree, "radau"))
     c_mat = np.zeros((degree + 1, degree))
     b_vec = np.zeros(degree)
@@ -66,6 +70,8 @@ def collocation_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray, np.nd
             c_mat[r, j - 1] = deriv(tau[j])
         if r > 0:
             b_vec[r - 1] = np.polyint(basis)(1.0)
+    for a in (tau, c_mat, b_vec):
+        a.setflags(write=False)
     return tau, c_mat, b_vec
 
 
