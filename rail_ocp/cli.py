@@ -14,9 +14,7 @@ from typing import Annotated, Any
 
 import typer
 import typer.core
-from rich.console import Console
 from rich.markup import escape
-from rich.table import Table
 
 from rail_ocp.errors import RailOcpError, SettingsError
 
@@ -54,8 +52,33 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console(soft_wrap=True)
-err_console = Console(stderr=True, soft_wrap=True)
+
+
+class _LazyConsole:
+    """A rich ``Console`` made on first use: ``rich.console`` is a fifth of the command
+    line's own imports, and a quiet run prints nothing."""
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+
+    @functools.cached_property
+    def console(self) -> Any:
+        """The rich ``Console`` itself."""
+        from rich.console import Console
+
+        return Console(**self._options)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.console, name)
+
+
+def _rich_console(console: Any) -> Any:
+    """The rich ``Console`` behind ``console`` (a :class:`_LazyConsole`, or a console itself)."""
+    return console.console if isinstance(console, _LazyConsole) else console
+
+
+console = _LazyConsole(soft_wrap=True)
+err_console = _LazyConsole(stderr=True, soft_wrap=True)
 
 
 def _h(text: str) -> str:
@@ -303,7 +326,9 @@ def _progress(quiet: bool) -> Iterator[None]:
     if quiet:
         yield
         return
-    bars = Progress(*progress.bar_columns("{task.description}"), console=err_console, transient=True)
+    bars = Progress(
+        *progress.bar_columns("{task.description}"), console=_rich_console(err_console), transient=True
+    )
     tasks: dict[str, Any] = {}
     last: dict[str, float] = {}
 
@@ -379,6 +404,8 @@ def _print_summary(summary: dict[str, Any], title: str) -> None:
     if summary.get("segments"):
         _print_line_summary(summary, title)
         return
+    from rich.table import Table
+
     table = Table(title=escape(title))
     for col in ("section", "steady speed [m/s]", "steady voltage [V]", "steady tractive force [N]"):
         table.add_column(escape(col), justify="right")
@@ -396,6 +423,8 @@ def _print_summary(summary: dict[str, Any], title: str) -> None:
 
 def _print_line_summary(summary: dict[str, Any], title: str) -> None:
     """A real line's summary in the units of the railway: per speed-limit segment, km/h, kN, kWh."""
+    from rich.table import Table
+
     table = Table(title=escape(f"{title}, by speed limit (speeds in km/h, forces the largest in kN)"))
     for col in ("km", "limit", "mean", "top", "time [s]", "energy [kWh]", "traction", "brake"):
         table.add_column(escape(col), justify="right", no_wrap=col == "km")
@@ -957,6 +986,8 @@ def _eco_pareto(
             "failed_reserves_percent": front.failed,
         }
     if not quiet:
+        from rich.table import Table
+
         table = Table(title=escape(f"Pareto front: {title}"))
         for col in ("reserve", "trip time [s]", "energy [kWh]", "regenerated [kWh]", "iterations", "status"):
             table.add_column(escape(col), justify="right")
@@ -1121,6 +1152,8 @@ def compare(
         rs.summary = cmp.summary
     if quiet:
         return
+    from rich.table import Table
+
     table = Table(title=escape(f"feedback IS (K = {gain:g}) vs exact inverse: {cmp.summary['route']}"))
     cols = (
         "section",
@@ -1190,6 +1223,8 @@ def sweep_gain(
     if quiet:
         return
     sec = frame[frame["section"] == summ["section"]]
+    from rich.table import Table
+
     table = Table(
         title=escape(
             f"steady voltage on {summ['section']}: feedback IS vs exact ({sec['exact_voltage_V'].iloc[0]:.4f} V)"
