@@ -50,7 +50,7 @@ from rail_ocp.ocp.transcription import NlpResult, transcribe
 from rail_ocp.ocp.transcription import collocation_coefficients as _collocation
 from rail_ocp.ocp.warm_start import quasi_static
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
-from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, finish_point
+from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, _cached, finish_point
 
 __all__ = [
     "EcoResult",
@@ -149,6 +149,16 @@ class EcoSettings:
         longest horizon allowed (the class 232 with 10 wagons on the first 4 km of
         CH_StGallen_Wil: 139 minimum-time iterations at 0.1, 56 at 1e-3, 34 at 1e-4, 49
         at 1e-6; the eco problem 28 at 0.1 and at 1e-4; ``docs/performance.md``).
+    eco_mu_init
+        In distance mode, Ipopt's initial barrier parameter for the energy-optimal
+        problem's first solve (from the uniformly slowed flat-out run, or the minimum-time
+        optimum), in place of ``ipopt.mu_init``. Iterations of that solve at 0.1 and at
+        1e-4 (the same optima to 1e-8 after the refinement, one more iteration in the
+        first round): 41 and 33 on ``00_var_speed_limit_100`` with the VIRM6 at 1541 s,
+        44 and 36 on ``CH_Stadelhofen_Altstetten`` with the VIRM6 and 27 and 25 on
+        ``00_var_speed_limit_wind`` with the FLIRT, both at a 10 % reserve (1e-3: 36, 41,
+        25). The minimum-time solve keeps ``ipopt.mu_init``: at 1e-4 it took 59 instead of
+        55 iterations on ``CH_Stadelhofen_Altstetten`` with the KISS.
     ipopt
         Ipopt's settings for the first solve (``mu_init`` 0.1 from the stretched flat-out
         run), with MUMPS's workspace at :data:`MUMPS_MEM_PERCENT`.
@@ -168,6 +178,7 @@ class EcoSettings:
     defect_tolerance: PositiveFloat = 2e-5
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     coupled_mu_init: PositiveFloat = 1e-4
+    eco_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
             tol=1e-8,
@@ -780,7 +791,13 @@ def _stretched(sol: Solution, duration_s: float) -> Solution:
 
 
 def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
-    """Power flows, the electric force and the speed limit as a function of (x, V, B)."""
+    """Power flows, the electric force and the speed limit as a function of (x, V, B), built
+    once per model, mode and limit width (an eco run reads it twice per refinement round)."""
+    key = ("eco_flows", settings.independent, settings.limit_width_m)
+    return _cached(model, key, lambda: _build_flows(model, settings))
+
+
+def _build_flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
     ocp = TrainOcp(model)
     terms = energy_terms(ocp, SMOOTH_MIN_W if settings.independent == "time" else 0.0)
     length = float(sum(v.length_m for v in model.train.vehicles))
@@ -1110,15 +1127,16 @@ def _refine(
     settings: EcoSettings,
     passing: Sequence[PassingPoint],
     output: IntegratorSettings | None,
-) -> tuple[Any, NlpResult, list[dict[str, Any]]]:
+) -> tuple[Any, NlpResult, list[dict[str, Any]], tuple[Solution, np.ndarray, np.ndarray]]:
     """Mesh refinement by the NLP's own error: the intervals whose defect
     (:func:`interval_defects`) exceeds :attr:`EcoSettings.defect_tolerance` are halved
     (the pinned nodes stay where they are), and ``declare()`` is solved again on the new
     grid from the optimum, at most :attr:`EcoSettings.refinement_rounds` times. Where a
     control switches inside an interval (the brake coming on, the acceleration limit
     taking over from the power limit) the collocation polynomial cannot follow the kink,
-    and those intervals carried most of the round trip's error. The last solution and one
-    record per round: intervals, how many were halved, the largest defects, iterations."""
+    and those intervals carried most of the round trip's error. The last solution, one
+    record per round (intervals, how many were halved, the largest defects, iterations) and
+    the last solution's trajectory, quadrature weights and net power at every column."""
     rounds: list[dict[str, Any]] = []
     v_unit = max(lim for _, lim in model.route.speed_limits_mps)
     for _ in range(settings.refinement_rounds + 1):
@@ -1165,7 +1183,7 @@ def _refine(
         nominal_s = float(res.time_s[-1])
         start = (tr, res) if tr.pointwise else None
         tr, res = _solve(declare(), nlp, nominal_s, settings, passing, grid, start)
-    return tr, res, rounds
+    return tr, res, rounds, (nlp, weights_s, net_W)
 
 
 def solve_eco(
@@ -1222,7 +1240,11 @@ def solve_eco(
         # the kinetic energy at the top speed of the flat-out run: the energy's order
         scale_J = max(0.5 * model.train.mass_kg * float(flat.speed_mps.max()) ** 2, 1.0)
         ocp = eco_problem(model, trip_time_s, settings, scale_J, earliest_arrival_s)
-        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, settings, passing)
+        # from the slowed flat-out run or the minimum-time optimum, at a lower barrier
+        first = settings
+        if ocp.in_distance:
+            first = replace(settings, ipopt=replace(settings.ipopt, mu_init=settings.eco_mu_init))
+        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, first, passing)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
 
@@ -1234,16 +1256,18 @@ def solve_eco(
             return minimum_time_problem(model, settings, t_guess)
 
     if tr.distance and len(model.train.bodies) == 1:
-        tr, res, rounds = _refine(model, tr, res, declare, settings, passing, output)
+        tr, res, rounds, (nlp, weights_s, net_W) = _refine(model, tr, res, declare, settings, passing, output)
         build_s += sum(r["build_time_s"] for r in rounds)
         solve_s += sum(r["solve_time_s"] for r in rounds)
         summary["refinement"] = rounds
-    nlp = _nlp_solution(model, tr, res)
-    weights_s = _quadrature_weights_s(tr, res, tr.problem)
+    else:
+        nlp = _nlp_solution(model, tr, res)
+        weights_s = _quadrature_weights_s(tr, res, tr.problem)
+        brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+        flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+        net_W = flows[0] - flows[1]
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
-    brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
-    flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
-    rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, flows[0] - flows[1], output)
+    rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, net_W, output)
     summary |= {
         "route": model.route.name,
         "train": model.train.name,
