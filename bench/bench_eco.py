@@ -19,8 +19,8 @@ What is measured
 * with ``--compare TREE``: the same command with ``PYTHONPATH=TREE`` (another checkout,
   such as main) interleaved run by run, for the ratio on the same load;
 * the CPU time of each phase (imports, the train and route, the flat-out run, building
-  the NLP, Ipopt and its iterations, the round trip, the rest), in a subprocess per
-  tree, interleaved, medians of ``--runs``;
+  the NLPs, Ipopt and its iterations, the round trip, the refinement's interval defects,
+  the rest), in a subprocess per tree, interleaved, medians of ``--runs``;
 * the time-mode baseline, once: the same problem posed in time
   (``EcoSettings(independent="time", interval_s=2)``, the state of issue #17 before the
   distance mode), as a subprocess, for the ratio;
@@ -122,15 +122,19 @@ timed(eco, "flat_out_run", "flat_out_run")
 timed(tr.Transcription, "__init__", "build")
 timed(tr.Transcription, "solve", "ipopt")
 timed(eco, "_round_trip", "round_trip")
+timed(eco, "interval_defects", "defects")
 c = time.process_time()
 model = _model({ROUTE!r}, {TRAIN!r}, None, None, "point")
 cpu["model"] = time.process_time() - c
 c = time.process_time()
 s = eco.solve_eco(model, eco.EcoSettings(), trip_time_s={TRIP_S}).summary
 cpu["solve_eco"] = time.process_time() - c
-cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu[k] for k in ("flat_out_run", "build", "ipopt", "round_trip"))
+timed_keys = ("flat_out_run", "build", "ipopt", "round_trip", "defects")
+cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu.get(k, 0.0) for k in timed_keys)
 cpu["total"] = time.process_time()
-print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "energy_kWh": s["energy_kWh"]}}))
+rounds = [r["ipopt_iterations"] for r in s.get("refinement", [])]
+print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "iterations_by_round": rounds,
+    "energy_kWh": s["energy_kWh"]}}))
 """
 
 
@@ -150,6 +154,7 @@ def _phases(trees: list[Path | None], runs: int) -> list[dict]:
                 "tree": "this checkout" if tree is None else str(tree),
                 "cpu_median_s": {k: statistics.median(r["cpu_s"][k] for r in rows) for k in keys},
                 "ipopt_iterations": rows[0]["ipopt_iterations"],
+                "iterations_by_round": rows[0].get("iterations_by_round"),
                 "energy_kWh": rows[0]["energy_kWh"],
             }
         )
@@ -277,7 +282,7 @@ def main() -> None:
         print(
             f"  CPU by phase ({row['tree']}): "
             + ", ".join(f"{k} {v:.3f} s" for k, v in cpu.items())
-            + f"; {row['ipopt_iterations']} iterations, {row['energy_kWh']:.6f} kWh"
+            + f"; iterations by round {row['iterations_by_round']}, {row['energy_kWh']:.6f} kWh"
         )
     print(
         f"  {summary['energy_kWh']:.2f} kWh, Ipopt {summary['ipopt_status']} in {summary['ipopt_iterations']} "
