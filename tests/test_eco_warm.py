@@ -86,3 +86,39 @@ def test_the_optimum_carried_onto_a_halved_grid_is_near_that_grids_optimum(coars
     assert np.linalg.norm(start - own) < 0.01 * np.linalg.norm(own)
     assert warm.iterations <= cold.iterations / 3
     assert warm.objective == pytest.approx(cold.objective, rel=1e-5)
+
+
+class _Transcribed(Exception):
+    """Raised by the stand-in transcription at the energy-optimal problem's first solve."""
+
+
+@pytest.mark.parametrize("reserve", [False, True])
+def test_the_eco_problems_first_solve_starts_the_barrier_at_eco_mu_init(coarse, monkeypatch, reserve):
+    """The energy-optimal problem's first solve starts Ipopt's barrier at
+    ``EcoSettings.eco_mu_init``, from the slowed flat-out run (a trip time) or from the
+    minimum-time optimum (a time reserve); the minimum-time solve keeps ``ipopt.mu_init``."""
+    model, _, _, _, trip_s = coarse
+    settings = eco.EcoSettings(eco_mu_init=3e-3, refinement_rounds=0)
+    real = eco.transcribe
+    seen = []
+
+    def transcribe(ocp, n, h, degree, ipopt, *args, **kwargs):
+        seen.append(ipopt.mu_init)
+        if any(e.time_s is not None for e in ocp.events):  # the eco problem: a trip time at the finish
+            raise _Transcribed
+        return real(ocp, n, h, degree, ipopt, *args, **kwargs)
+
+    monkeypatch.setattr(eco, "transcribe", transcribe)
+    timing = {"time_reserve": 0.2} if reserve else {"trip_time_s": trip_s}
+    with pytest.raises(_Transcribed):
+        eco.solve_eco(model, settings, **timing)
+    assert seen == ([settings.ipopt.mu_init, 3e-3] if reserve else [3e-3])
+    assert settings.ipopt.mu_init != 3e-3
+
+
+@pytest.mark.parametrize("value", [0.0, -1e-4, float("nan"), float("inf")])
+def test_eco_mu_init_must_be_a_positive_number(value):
+    from rail_ocp.errors import SettingsError
+
+    with pytest.raises(SettingsError, match="eco_mu_init"):
+        eco.EcoSettings(eco_mu_init=value)

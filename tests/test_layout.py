@@ -123,3 +123,16 @@ def test_loading_a_route_does_not_import_pandas() -> None:
     code = "import sys, rail_ocp.scenario as s; s.load_route('test'); print('pandas' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_the_command_line_imports_rich_console_only_to_print() -> None:
+    """A quiet run prints nothing: ``rail_ocp.cli`` makes its rich consoles on first use."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, rail_ocp.cli as cli; before = 'rich.console' in sys.modules; "
+        "cli.console.print('x'); print(before, 'rich.console' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-2:] == ["False", "True"]
