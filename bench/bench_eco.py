@@ -3,7 +3,7 @@ growth with the route's length (issue #17, "Speed").
 
 Usage::
 
-    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--compare /work/main] [--out bench/results]
+    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--compare /work/main] [--interval 400] [--out bench/results]
 
 What is measured
 ----------------
@@ -127,7 +127,7 @@ c = time.process_time()
 model = _model({ROUTE!r}, {TRAIN!r}, None, None, "point")
 cpu["model"] = time.process_time() - c
 c = time.process_time()
-s = eco.solve_eco(model, eco.EcoSettings(), trip_time_s={TRIP_S}).summary
+s = eco.solve_eco(model, eco.EcoSettings(**SETTINGS), trip_time_s={TRIP_S}).summary
 cpu["solve_eco"] = time.process_time() - c
 timed_keys = ("flat_out_run", "build", "ipopt", "round_trip", "defects")
 cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu.get(k, 0.0) for k in timed_keys)
@@ -138,13 +138,15 @@ print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "ite
 """
 
 
-def _phases(trees: list[Path | None], runs: int) -> list[dict]:
-    """The CPU time of each phase per tree (medians of ``runs``, interleaved)."""
+def _phases(trees: list[Path | None], runs: int, settings: dict[str, float]) -> list[dict]:
+    """The CPU time of each phase per tree (medians of ``runs``, interleaved), with the
+    ``EcoSettings`` keywords ``settings``."""
+    script = f"SETTINGS = {settings!r}\n" + PHASES
     samples: list[list[dict]] = [[] for _ in trees]
     for _ in range(runs):
         for n, tree in enumerate(trees):
             samples[n].append(
-                json.loads(_run([sys.executable, "-c", PHASES], tree)[1].strip().splitlines()[-1])
+                json.loads(_run([sys.executable, "-c", script], tree)[1].strip().splitlines()[-1])
             )
     out = []
     for tree, rows in zip(trees, samples, strict=True):
@@ -188,14 +190,14 @@ def _repeated_line(repeats: int) -> tuple[object, float]:
     return TrainModel(base.train, line, ModelOptions(yaw=False)), repeats * length
 
 
-def _growth() -> list[dict[str, float]]:
+def _growth(settings: dict[str, float]) -> list[dict[str, float]]:
     from rail_ocp.ocp.eco import EcoSettings, solve_eco
 
     rows = []
     for repeats in (1, 2, 4):
         model, length_m = _repeated_line(repeats)
         t0 = time.perf_counter()
-        s = solve_eco(model, EcoSettings(), trip_time_s=TRIP_S * repeats).summary
+        s = solve_eco(model, EcoSettings(**settings), trip_time_s=TRIP_S * repeats).summary
         wall = time.perf_counter() - t0
         km = length_m / 1000.0
         rows.append(
@@ -226,11 +228,20 @@ def main() -> None:
     parser.add_argument("--skip-baseline", action="store_true", help="do not run the (slow) time mode")
     parser.add_argument("--out", type=Path, default=HERE / "results", help="directory for the JSON")
     parser.add_argument("--compare", type=Path, default=None, help="another checkout to run interleaved")
+    parser.add_argument(
+        "--interval",
+        type=float,
+        default=None,
+        help="the command's --interval (EcoSettings.interval_m; default: eco's); writes eco_interval<M>.json",
+    )
     args = parser.parse_args()
+    settings = {} if args.interval is None else {"interval_m": args.interval}
     trees: list[Path | None] = [None] if args.compare is None else [None, args.compare.resolve()]
 
     with tempfile.TemporaryDirectory() as tmp:
         eco_cmd = [_railocp(), "eco", "--route", ROUTE, "--train", TRAIN, "--trip-time", f"{TRIP_S:g}"]
+        if args.interval is not None:
+            eco_cmd += ["--interval", f"{args.interval:g}"]
         eco_cmd += ["--out", tmp, "-q"]
         floor_cmd = [sys.executable, "-c", "import casadi, numpy, typer"]
         for tree in trees:  # byte-compiled, then a warm-up, untimed
@@ -276,7 +287,7 @@ def main() -> None:
             f"  {trees[1]}: median {compared['median_s']:.2f} s wall, {compared['median_cpu_s']:.2f} s CPU: "
             f"{compared['cpu_ratio']:.2f} times this checkout's CPU"
         )
-    phases = _phases(trees, args.runs)
+    phases = _phases(trees, args.runs, settings)
     for row in phases:
         cpu = row["cpu_median_s"]
         print(
@@ -299,11 +310,12 @@ def main() -> None:
             f"{baseline['ipopt_iterations']} iterations: {wall / median:.0f} times the distance mode"
         )
     print("growth with the route's length (the line repeated end to end):")
-    growth = _growth()
+    growth = _growth(settings)
 
     args.out.mkdir(parents=True, exist_ok=True)
     record = {
         "command": " ".join(["railocp", *eco_cmd[1:-3]]),
+        "eco_settings": settings,
         "runs_s": eco_s,
         "runs_cpu_s": eco_cpu,
         "median_s": median,
@@ -336,7 +348,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         **git_state(),
     }
-    path = args.out / "eco.json"
+    path = args.out / ("eco.json" if args.interval is None else f"eco_interval{args.interval:g}.json")
     path.write_text(json.dumps(record, indent=2) + "\n")
     print(f"wrote {path}")
 
