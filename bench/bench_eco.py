@@ -3,7 +3,7 @@ growth with the route's length (issue #17, "Speed").
 
 Usage::
 
-    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--compare /work/main] [--out bench/results]
+    python bench/bench_eco.py [--runs 3] [--skip-baseline] [--compare /work/main] [--interval 400] [--out bench/results]
 
 What is measured
 ----------------
@@ -19,8 +19,8 @@ What is measured
 * with ``--compare TREE``: the same command with ``PYTHONPATH=TREE`` (another checkout,
   such as main) interleaved run by run, for the ratio on the same load;
 * the CPU time of each phase (imports, the train and route, the flat-out run, building
-  the NLP, Ipopt and its iterations, the round trip, the rest), in a subprocess per
-  tree, interleaved, medians of ``--runs``;
+  the NLPs, Ipopt and its iterations, the round trip, the refinement's interval defects,
+  the rest), in a subprocess per tree, interleaved, medians of ``--runs``;
 * the time-mode baseline, once: the same problem posed in time
   (``EcoSettings(independent="time", interval_s=2)``, the state of issue #17 before the
   distance mode), as a subprocess, for the ratio;
@@ -122,25 +122,31 @@ timed(eco, "flat_out_run", "flat_out_run")
 timed(tr.Transcription, "__init__", "build")
 timed(tr.Transcription, "solve", "ipopt")
 timed(eco, "_round_trip", "round_trip")
+timed(eco, "interval_defects", "defects")
 c = time.process_time()
 model = _model({ROUTE!r}, {TRAIN!r}, None, None, "point")
 cpu["model"] = time.process_time() - c
 c = time.process_time()
-s = eco.solve_eco(model, eco.EcoSettings(), trip_time_s={TRIP_S}).summary
+s = eco.solve_eco(model, eco.EcoSettings(**SETTINGS), trip_time_s={TRIP_S}).summary
 cpu["solve_eco"] = time.process_time() - c
-cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu[k] for k in ("flat_out_run", "build", "ipopt", "round_trip"))
+timed_keys = ("flat_out_run", "build", "ipopt", "round_trip", "defects")
+cpu["rest_of_solve_eco"] = cpu["solve_eco"] - sum(cpu.get(k, 0.0) for k in timed_keys)
 cpu["total"] = time.process_time()
-print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "energy_kWh": s["energy_kWh"]}}))
+rounds = [r["ipopt_iterations"] for r in s.get("refinement", [])]
+print(json.dumps({{"cpu_s": cpu, "ipopt_iterations": s["ipopt_iterations"], "iterations_by_round": rounds,
+    "energy_kWh": s["energy_kWh"]}}))
 """
 
 
-def _phases(trees: list[Path | None], runs: int) -> list[dict]:
-    """The CPU time of each phase per tree (medians of ``runs``, interleaved)."""
+def _phases(trees: list[Path | None], runs: int, settings: dict[str, float]) -> list[dict]:
+    """The CPU time of each phase per tree (medians of ``runs``, interleaved), with the
+    ``EcoSettings`` keywords ``settings``."""
+    script = f"SETTINGS = {settings!r}\n" + PHASES
     samples: list[list[dict]] = [[] for _ in trees]
     for _ in range(runs):
         for n, tree in enumerate(trees):
             samples[n].append(
-                json.loads(_run([sys.executable, "-c", PHASES], tree)[1].strip().splitlines()[-1])
+                json.loads(_run([sys.executable, "-c", script], tree)[1].strip().splitlines()[-1])
             )
     out = []
     for tree, rows in zip(trees, samples, strict=True):
@@ -150,6 +156,7 @@ def _phases(trees: list[Path | None], runs: int) -> list[dict]:
                 "tree": "this checkout" if tree is None else str(tree),
                 "cpu_median_s": {k: statistics.median(r["cpu_s"][k] for r in rows) for k in keys},
                 "ipopt_iterations": rows[0]["ipopt_iterations"],
+                "iterations_by_round": rows[0].get("iterations_by_round"),
                 "energy_kWh": rows[0]["energy_kWh"],
             }
         )
@@ -183,14 +190,14 @@ def _repeated_line(repeats: int) -> tuple[object, float]:
     return TrainModel(base.train, line, ModelOptions(yaw=False)), repeats * length
 
 
-def _growth() -> list[dict[str, float]]:
+def _growth(settings: dict[str, float]) -> list[dict[str, float]]:
     from rail_ocp.ocp.eco import EcoSettings, solve_eco
 
     rows = []
     for repeats in (1, 2, 4):
         model, length_m = _repeated_line(repeats)
         t0 = time.perf_counter()
-        s = solve_eco(model, EcoSettings(), trip_time_s=TRIP_S * repeats).summary
+        s = solve_eco(model, EcoSettings(**settings), trip_time_s=TRIP_S * repeats).summary
         wall = time.perf_counter() - t0
         km = length_m / 1000.0
         rows.append(
@@ -221,11 +228,20 @@ def main() -> None:
     parser.add_argument("--skip-baseline", action="store_true", help="do not run the (slow) time mode")
     parser.add_argument("--out", type=Path, default=HERE / "results", help="directory for the JSON")
     parser.add_argument("--compare", type=Path, default=None, help="another checkout to run interleaved")
+    parser.add_argument(
+        "--interval",
+        type=float,
+        default=None,
+        help="the command's --interval (EcoSettings.interval_m; default: eco's); writes eco_interval<M>.json",
+    )
     args = parser.parse_args()
+    settings = {} if args.interval is None else {"interval_m": args.interval}
     trees: list[Path | None] = [None] if args.compare is None else [None, args.compare.resolve()]
 
     with tempfile.TemporaryDirectory() as tmp:
         eco_cmd = [_railocp(), "eco", "--route", ROUTE, "--train", TRAIN, "--trip-time", f"{TRIP_S:g}"]
+        if args.interval is not None:
+            eco_cmd += ["--interval", f"{args.interval:g}"]
         eco_cmd += ["--out", tmp, "-q"]
         floor_cmd = [sys.executable, "-c", "import casadi, numpy, typer"]
         for tree in trees:  # byte-compiled, then a warm-up, untimed
@@ -271,13 +287,13 @@ def main() -> None:
             f"  {trees[1]}: median {compared['median_s']:.2f} s wall, {compared['median_cpu_s']:.2f} s CPU: "
             f"{compared['cpu_ratio']:.2f} times this checkout's CPU"
         )
-    phases = _phases(trees, args.runs)
+    phases = _phases(trees, args.runs, settings)
     for row in phases:
         cpu = row["cpu_median_s"]
         print(
             f"  CPU by phase ({row['tree']}): "
             + ", ".join(f"{k} {v:.3f} s" for k, v in cpu.items())
-            + f"; {row['ipopt_iterations']} iterations, {row['energy_kWh']:.6f} kWh"
+            + f"; iterations by round {row['iterations_by_round']}, {row['energy_kWh']:.6f} kWh"
         )
     print(
         f"  {summary['energy_kWh']:.2f} kWh, Ipopt {summary['ipopt_status']} in {summary['ipopt_iterations']} "
@@ -294,11 +310,12 @@ def main() -> None:
             f"{baseline['ipopt_iterations']} iterations: {wall / median:.0f} times the distance mode"
         )
     print("growth with the route's length (the line repeated end to end):")
-    growth = _growth()
+    growth = _growth(settings)
 
     args.out.mkdir(parents=True, exist_ok=True)
     record = {
         "command": " ".join(["railocp", *eco_cmd[1:-3]]),
+        "eco_settings": settings,
         "runs_s": eco_s,
         "runs_cpu_s": eco_cpu,
         "median_s": median,
@@ -331,7 +348,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         **git_state(),
     }
-    path = args.out / "eco.json"
+    path = args.out / ("eco.json" if args.interval is None else f"eco_interval{args.interval:g}.json")
     path.write_text(json.dumps(record, indent=2) + "\n")
     print(f"wrote {path}")
 
