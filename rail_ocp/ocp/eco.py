@@ -50,7 +50,7 @@ from rail_ocp.ocp.transcription import NlpResult, transcribe
 from rail_ocp.ocp.transcription import collocation_coefficients as _collocation
 from rail_ocp.ocp.warm_start import quasi_static
 from rail_ocp.settings_validation import PositiveFloat, PositiveInt, settings_dataclass
-from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, _cached, finish_point
+from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, finish_point, per_model_cache
 
 __all__ = [
     "EcoResult",
@@ -794,7 +794,7 @@ def _flows(model: TrainModel, settings: EcoSettings) -> ca.Function:
     """Power flows, the electric force and the speed limit as a function of (x, V, B), built
     once per model, mode and limit width (an eco run reads it twice per refinement round)."""
     key = ("eco_flows", settings.independent, settings.limit_width_m)
-    return _cached(model, key, lambda: _build_flows(model, settings))
+    return per_model_cache(model, key, lambda: _build_flows(model, settings))
 
 
 def _build_flows(model: TrainModel, settings: EcoSettings) -> ca.Function:

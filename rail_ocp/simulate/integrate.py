@@ -34,6 +34,7 @@ __all__ = [
     "FeedbackSettings",
     "IntegratorSettings",
     "SimulationError",
+    "per_model_cache",
     "simulate_feedback",
     "simulate_forward",
     "simulate_voltage_history",
@@ -213,7 +214,7 @@ def finish_point(model: TrainModel) -> tuple[int, float]:
 @dataclass
 class _Loop:
     """What CVODES needs for one control law around one model, built once and kept for
-    every later run of the same model, law and settings (:func:`_cached`): the DAE and its
+    every later run of the same model, law and settings (:func:`per_model_cache`): the DAE and its
     options, the law as functions, and the integrators by chunk length. Building them
     costs 5-10 ms on the test route, a tenth of the run; a study runs the same model many
     times with other parameter values, and ``p`` and the law's own symbols (the gain, a
@@ -249,7 +250,7 @@ class _Loop:
 _CACHE: weakref.WeakKeyDictionary[TrainModel, dict[tuple, object]] = weakref.WeakKeyDictionary()
 
 
-def _cached(model: TrainModel, key: tuple | None, build: Callable[[], T]) -> T:
+def per_model_cache(model: TrainModel, key: tuple | None, build: Callable[[], T]) -> T:
     """``build()``, once per ``model`` and ``key`` (every time where ``key`` is ``None``)."""
     if key is None:
         return build()
@@ -328,13 +329,13 @@ def _run(
     ``law()`` builds the control law (:data:`Law`), with ``extra_values`` for its symbols;
     the integrator works on chunks of equal length, so absolute time enters as a
     parameter ``t0`` and one integrator serves every chunk. ``key`` names the law for the
-    cache of :func:`_cached` (everything it is built from besides the model; ``None``:
+    cache of :func:`per_model_cache` (everything it is built from besides the model; ``None``:
     built for this run only), where the integrators are kept for the next run.
     """
     _, finish = finish_point(model)
     n_full = max(1, round(settings.chunk_s / settings.dt_s))
     ode_fn = _ode_function(model, settings)
-    loop = _cached(
+    loop = per_model_cache(
         model,
         None if key is None else ("loop", key, settings, ode_fn),
         lambda: _build_loop(model, law(), ode_fn, settings),
@@ -632,7 +633,7 @@ def simulate_feedback(
     feedback = feedback or FeedbackSettings()
     settings = resolved(settings or IntegratorSettings(), model)
     p = model.p0 if p is None else p
-    reference = _cached(
+    reference = per_model_cache(
         model,
         ("reference", feedback.reference),
         lambda: Reference(
@@ -705,7 +706,7 @@ def _reference_along(
         front = model.body_positions_expr(model.x)[model.train.front_index]
         return ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
 
-    fun = _cached(model, ("reference_along", reference.settings), build)
+    fun = per_model_cache(model, ("reference_along", reference.settings), build)
     return call_along(fun, [x_all, t_s])[0]
 
 
