@@ -42,6 +42,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.coupler_backoff import hold_coupler_limit
 from rail_ocp.ocp.limits import adhesion_limit, max_coupler_force_N, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
@@ -141,6 +142,10 @@ class EcoSettings:
         intervals do not resolve the wagons' oscillations, and the NLP is far costlier),
         each started from the previous round's optimum, multipliers included
         (:data:`WARM_IPOPT`).
+    coupler_backoff_rounds
+        Where the replay's coupler forces exceed a coupler limit (the couplers swing
+        between the NLP's points), at most this many solves with the NLP's limit tightened
+        where they did (:func:`rail_ocp.ocp.coupler_backoff.hold_coupler_limit`).
     coupled_mu_init
         Ipopt's initial barrier parameter for a train of many bodies (with links), in
         place of ``ipopt.mu_init``: its coupler and adhesion inequalities (one per coupler
@@ -167,6 +172,7 @@ class EcoSettings:
     couplers_limited: bool = True
     defect_tolerance: PositiveFloat = 2e-5
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
+    coupler_backoff_rounds: Annotated[int, Field(ge=0, le=20)] = 5
     coupled_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
@@ -1238,12 +1244,25 @@ def solve_eco(
         build_s += sum(r["build_time_s"] for r in rounds)
         solve_s += sum(r["solve_time_s"] for r in rounds)
         summary["refinement"] = rounds
-    nlp = _nlp_solution(model, tr, res)
-    weights_s = _quadrature_weights_s(tr, res, tr.problem)
+
+    def replayed(res: NlpResult) -> tuple[Solution, Any]:
+        nlp = _nlp_solution(model, tr, res)
+        weights_s = _quadrature_weights_s(tr, res, tr.problem)
+        brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+        flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+        rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, flows[0] - flows[1], output)
+        return rt, (nlp, weights_s, roundtrip, energy_J)
+
+    replay = replayed(res)
+    limit_N = applied_limits(model, settings)["max_coupler_force_N"]
+    backoff = None
+    if limit_N is not None:  # the replay keeps the limit, or the NLP's is tightened where it did not
+        res, replay, backoff = hold_coupler_limit(
+            model, tr, res, limit_N, replay, replayed, settings.coupler_backoff_rounds
+        )
+        solve_s += sum(r["solve_time_s"] or 0.0 for r in backoff["replays"])
+    rt, (nlp, weights_s, roundtrip, energy_J) = replay
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
-    brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
-    flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
-    rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, flows[0] - flows[1], output)
     summary |= {
         "route": model.route.name,
         "train": model.train.name,
@@ -1262,8 +1281,12 @@ def solve_eco(
         "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    limit_N = summary["limits"]["max_coupler_force_N"]
-    if not minimum_time and limit_N is not None and summary["max_coupler_force_N"] >= COUPLER_BINDS * limit_N:
+    binds = backoff is not None and (
+        backoff["rounds"] > 0
+        or not backoff["held"]
+        or summary["max_coupler_force_N"] >= COUPLER_BINDS * summary["limits"]["max_coupler_force_N"]
+    )
+    if not minimum_time and binds:
         free = solve_eco(
             model,
             replace(settings, couplers_limited=False),
@@ -1280,8 +1303,19 @@ def solve_eco(
             "energy_rise": summary["energy_kWh"] / free["energy_kWh"] - 1.0,
         }
         summary["wall_time_s"] = time.perf_counter() - t_start
-    elif limit_N is not None:
-        summary["coupler_limit"] = {"binds": False}
+    elif backoff is not None:
+        summary["coupler_limit"] = {"binds": binds}
+    if binds:
+        assert backoff is not None
+        summary["coupler_limit"] |= {
+            "replay_held": backoff["held"],
+            "nlp_limit_N": backoff["nlp_limit_N"],
+            "backoff_rounds": backoff["rounds"],
+            "replay_peak_N": backoff["replay_peak_N"],
+            "backoff": backoff["replays"],
+        }
+        if not backoff["held"]:
+            summary["coupler_limit"]["warning"] = backoff["warning"]
     columns = trajectory_columns(model, rt, settings)
     columns["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     # between its collocation points the NLP does not see the couplers oscillate (about

@@ -27,9 +27,19 @@ from rail_ocp.model.train_model import ADHESION_KNEE, curtius_kniffler
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.scenario.types import Train
 
-__all__ = ["adhesion_limit", "coupler_limit", "max_coupler_force_N", "train_limits"]
+__all__ = [
+    "COUPLER_CONSTRAINT",
+    "adhesion_limit",
+    "coupler_constraints",
+    "coupler_limit",
+    "max_coupler_force_N",
+    "train_limits",
+]
 
 log = logging.getLogger(__name__)
+
+COUPLER_CONSTRAINT = "coupler force"
+"""The name of every coupler's path constraint (followed by ``": "`` and the coupler's name)."""
 
 
 def adhesion_limit(ocp: TrainOcp, factor: float = 1.0) -> None:
@@ -114,10 +124,17 @@ def coupler_limit(ocp: TrainOcp, max_force_N: float | None = None) -> int:
     limit_N = max_coupler_force_N(ocp.model.train, max_force_N)
     forces_N = ocp.model.coupler_forces(ocp.x, ocp.p)
     for k in range(forces_N.numel()):
-        ocp.subject_to(forces_N[k], -limit_N, limit_N, scale=limit_N)
+        name = f"{COUPLER_CONSTRAINT}: {ocp.model.coupler_names[k]}"
+        ocp.subject_to(forces_N[k], -limit_N, limit_N, scale=limit_N, name=name)
     if forces_N.numel() == 0:
         log.info("no couplers in train %r: the coupler limit has nothing to constrain", ocp.model.train.name)
     return int(forces_N.numel())
+
+
+def coupler_constraints(ocp: TrainOcp) -> list[int]:
+    """The indices in ``ocp.constraints`` of the couplers' limits (:func:`coupler_limit`), in
+    the order of ``ocp.model.coupler_names``; empty without a coupler limit."""
+    return [k for k, c in enumerate(ocp.constraints) if c.name.startswith(f"{COUPLER_CONSTRAINT}: ")]
 
 
 def train_limits(ocp: TrainOcp, max_force_N: float | None = None) -> dict[str, float | int | None]:

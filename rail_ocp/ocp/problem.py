@@ -72,12 +72,14 @@ class AuxControl:
 
 @dataclass(frozen=True)
 class PathConstraint:
-    """``lower <= expression <= upper`` at every collocation point, in units of ``scale``."""
+    """``lower <= expression <= upper`` at every collocation point, in units of ``scale``;
+    ``name`` tells the constraint apart (``""``: anonymous)."""
 
     expression: ca.SX
     lower: float
     upper: float
     scale: float
+    name: str = ""
 
 
 @dataclass(frozen=True)
@@ -228,15 +230,23 @@ class TrainOcp:
         return tuple(n for n in BOUNDED if n != "brake_N" or self.braked)
 
     def subject_to(
-        self, expression: ca.SX, lower: float = -np.inf, upper: float = np.inf, scale: float = 1.0
+        self,
+        expression: ca.SX,
+        lower: float = -np.inf,
+        upper: float = np.inf,
+        scale: float = 1.0,
+        name: str = "",
     ) -> None:
         """A path inequality ``lower <= expression <= upper`` at every collocation point;
-        ``scale`` makes it of order one (for example the power limit itself)."""
+        ``scale`` makes it of order one (for example the power limit itself); ``name``
+        finds its rows again (:meth:`~rail_ocp.ocp.transcription.Transcription.path_rows`)."""
         if not (np.isfinite(lower) or np.isfinite(upper)):
             raise SettingsError("a path constraint needs a finite lower or upper bound")
         if not (scale > 0 and np.isfinite(scale)):
             raise SettingsError(f"a constraint's scale must be a positive number, got {scale}")
-        self.constraints.append(PathConstraint(ca.SX(expression), float(lower), float(upper), float(scale)))
+        self.constraints.append(
+            PathConstraint(ca.SX(expression), float(lower), float(upper), float(scale), name)
+        )
 
     def at_position(
         self,

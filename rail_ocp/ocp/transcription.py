@@ -646,6 +646,32 @@ class Transcription:
             lbg[row0 + n], ubg[row0 + n] = -np.inf, np.inf
         return Bounds(lbw, ubw, lbg, ubg)
 
+    def path_rows(self, index: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The constraint rows of the declaration's path constraint number ``index`` (in
+        ``problem.constraints``) at every collocation point, ``(N, d)`` arrays: its upper
+        side's rows, ``expression / scale - upper / scale <= 0``, and its lower side's,
+        ``lower / scale - expression / scale <= 0`` (``None`` for a side without a bound).
+        Raising a row's upper bound in :meth:`bounds`' ``ubg`` above 0 widens that side at
+        that point, lowering it below 0 tightens it."""
+        constraints = self.problem.constraints
+        sides = [int(np.isfinite(c.upper)) + int(np.isfinite(c.lower)) for c in constraints]
+        offset = 0 if self.problem.voltage_offset_V is None else 2  # the drive voltage's rows first
+        per_point = offset + sum(sides)
+        n_eq = self.nx * self.d
+        if per_point * self.d != self._n_res - n_eq:
+            raise InverseError("the path rows do not match the transcription's layout")
+        first = offset + sum(sides[:index])
+        base = (
+            np.arange(self.n_int)[:, None] * self._n_res
+            + n_eq
+            + per_point * np.arange(self.d)[None, :]
+            + first
+        )
+        has_upper = bool(np.isfinite(constraints[index].upper))
+        upper = base if has_upper else None
+        lower = base + int(has_upper) if np.isfinite(constraints[index].lower) else None
+        return upper, lower
+
     def guess(
         self,
         states: np.ndarray,
