@@ -923,7 +923,12 @@ def eco(
             cost = s.get("coupler_limit", {})
             if cost.get("binds"):
                 text += f"; the limit binds and costs {cost['energy_rise_kWh']:.2f} kWh ({cost['energy_rise']:+.2%})"
-            console.print(text)
+            if "backoff_rounds" in cost:
+                text += (
+                    f"; replayed peak {cost['replay_peak_N'] / 1e3:.1f} kN after {cost['backoff_rounds']} "
+                    f"tightened solve(s) (NLP limit down to {cost['nlp_limit_N'] / 1e3:.1f} kN)"
+                )
+            console.print(text)  # a replay over the limit is logged as a warning
 
 
 def _eco_pareto(

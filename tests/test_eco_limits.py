@@ -9,6 +9,10 @@ import pytest
 
 from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.ocp.eco import EcoSettings, solve_eco
+from rail_ocp.ocp.limits import adhesion_limit, coupler_constraints, coupler_limit
+from rail_ocp.ocp.problem import TrainOcp
+from rail_ocp.ocp.settings import IpoptSettings
+from rail_ocp.ocp.transcription import transcribe
 from rail_ocp.scenario import load_route
 from rail_ocp.scenario.consist import load_consist
 
@@ -48,9 +52,14 @@ def test_the_file_limit_does_not_bind_and_the_summary_says_which_limits_applied(
     assert s["max_coupler_force_N"] == pytest.approx(_peak_N(free.frame), rel=0.05)
 
 
-def test_a_binding_coupler_limit_raises_the_energy_and_the_summary_says_by_how_much(model, free) -> None:
+@pytest.fixture(scope="module")
+def held(model: TrainModel, free):
     limit_N = 0.7 * free.summary["max_coupler_force_N"]
-    held = solve_eco(model, replace(EcoSettings(), max_coupler_force_N=limit_N), trip_time_s=TRIP_S)
+    return limit_N, solve_eco(model, replace(EcoSettings(), max_coupler_force_N=limit_N), trip_time_s=TRIP_S)
+
+
+def test_a_binding_coupler_limit_raises_the_energy_and_the_summary_says_by_how_much(free, held) -> None:
+    limit_N, held = held
     s = held.summary
     assert s["limits"]["max_coupler_force_source"] == "--max-coupler-force"
     assert s["max_coupler_force_N"] <= limit_N * (1 + 1e-6)
@@ -64,14 +73,59 @@ def test_a_binding_coupler_limit_raises_the_energy_and_the_summary_says_by_how_m
     )
     # the summary reports the replay's own peak, computed here from its table
     assert s["roundtrip"]["max_coupler_force_N"] == pytest.approx(_peak_N(held.frame), rel=1e-9)
+    assert s["coupler_limit"]["replay_peak_N"] == pytest.approx(_peak_N(held.frame), rel=1e-9)
+    assert s["coupler_limit"]["backoff"][-1]["replay_peak_N"] == s["coupler_limit"]["replay_peak_N"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the replay overshoots a binding coupler limit by 2-6 %: the couplers oscillate at about "
-    "1.5 Hz, which intervals of seconds do not resolve (results/eco/README.md)",
-)
-def test_the_round_trip_keeps_a_binding_coupler_limit(model, free) -> None:
-    limit_N = 0.7 * free.summary["max_coupler_force_N"]
-    held = solve_eco(model, replace(EcoSettings(), max_coupler_force_N=limit_N), trip_time_s=TRIP_S)
+def test_the_round_trip_keeps_a_binding_coupler_limit(held) -> None:
+    limit_N, held = held
+    s = held.summary
     assert _peak_N(held.frame) <= limit_N * 1.01
+    # by tightening the NLP's own limit below the one asked for, and solving again
+    assert s["coupler_limit"]["replay_held"] is True
+    assert s["coupler_limit"]["backoff_rounds"] >= 1
+    assert s["coupler_limit"]["nlp_limit_N"] < limit_N
+    assert "warning" not in s["coupler_limit"]
+    # the tightened NLP and its replay still agree
+    assert abs(s["roundtrip"]["arrival_time_difference"]) < 1e-3
+    assert abs(s["roundtrip"]["energy_difference"]) < 1e-3
+
+
+def test_a_replay_over_the_limit_after_the_last_round_is_reported(model, free, caplog) -> None:
+    limit_N = 0.7 * free.summary["max_coupler_force_N"]
+    settings = replace(EcoSettings(), max_coupler_force_N=limit_N, coupler_backoff_rounds=0)
+    with caplog.at_level("WARNING", logger="rail_ocp.ocp.coupler_backoff"):
+        once = solve_eco(model, settings, trip_time_s=TRIP_S)
+    s = once.summary["coupler_limit"]
+    peak_N = _peak_N(once.frame)
+    assert peak_N > limit_N * 1.01  # the NLP's limit alone: the replay overshoots it
+    assert s["binds"] is True and s["replay_held"] is False and s["backoff_rounds"] == 0
+    assert s["nlp_limit_N"] == limit_N
+    assert s["replay_peak_N"] == pytest.approx(peak_N, rel=1e-9)
+    assert f"{peak_N / limit_N - 1:.2%}" in s["warning"]
+    assert [r.getMessage() for r in caplog.records] == [f"warning: {s['warning']}"]
+
+
+def test_the_path_rows_of_a_coupler_limit_are_its_constraint_rows(model) -> None:
+    """Transcription.path_rows against the NLP's own constraint function, at an arbitrary
+    point: each coupler's rows are ``F / L - 1`` and ``-1 - F / L`` at every collocation
+    point, ``F`` from the model's coupler forces (the drive voltage's rows, the adhesion
+    limits before them and the power limit after them in the layout)."""
+    limit_N = 2e5
+    ocp = TrainOcp(model, "distance", 5.0)
+    adhesion_limit(ocp, 1.0)
+    coupler_limit(ocp, limit_N)
+    ocp.drive_voltage(ocp.speed_mps, 100.0)
+    ocp.subject_to(ocp.power_W, upper=1e6, scale=1e6)
+    tr = transcribe(ocp, 4, 10.0, 3, IpoptSettings(), "pointwise")
+    w = np.random.default_rng(0).normal(size=tr.layout.nw)
+    g = np.array(tr.solver.get_function("nlp_jac_g")(w, np.concatenate([tr.p, [0.0]]))[0]).ravel()
+    z = w[: tr.layout.nz].reshape(tr.nx, -1, order="F") * tr.scale[:, None]
+    forces_N = np.array(model.coupler_forces(z[: model.nx, 1:], model.p0))  # every point, in order
+    indices = coupler_constraints(ocp)
+    assert [ocp.constraints[k].name for k in indices] == [f"coupler force: {n}" for n in model.coupler_names]
+    for c, k in enumerate(indices):
+        upper, lower = tr.path_rows(k)
+        assert upper.shape == lower.shape == (4, 3)
+        assert g[upper].ravel() == pytest.approx(forces_N[c] / limit_N - 1.0, rel=1e-12, abs=1e-12)
+        assert g[lower].ravel() == pytest.approx(-1.0 - forces_N[c] / limit_N, rel=1e-12, abs=1e-12)

@@ -30,7 +30,7 @@ from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.limits import coupler_constraints
 from rail_ocp.ocp.transcription import NlpResult, Transcription
 
-__all__ = ["REPLAY_TOLERANCE", "hold_coupler_limit", "replay_coupler_forces_N"]
+__all__ = ["REPLAY_TOLERANCE", "coupler_forces_N", "hold_coupler_limit"]
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +42,7 @@ BACKOFF_MARGIN = 2e-3
 (the swing does not shrink exactly with the quasi-static force it rides on)."""
 
 
-def replay_coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
+def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
     """Every coupler's force (tension positive) at every sample of ``sol``, couplers by rows
     in the order of ``model.coupler_names``."""
     n = len(sol.time_s)
@@ -114,7 +114,7 @@ def hold_coupler_limit(
     records: list[dict[str, Any]] = []
     solve_s = None  # the solve that gave res: not ours in the first round
     while True:
-        peaks = _interval_peaks_N(tr, replay_coupler_forces_N(model, replayed[0])) / limit_N
+        peaks = _interval_peaks_N(tr, coupler_forces_N(model, replayed[0])) / limit_N
         over = peaks > 1.0
         record = {
             "replay_peak_N": float(peaks.max() * limit_N),
@@ -132,6 +132,15 @@ def hold_coupler_limit(
             log.warning("the coupler back-off would lower the NLP's limit to zero: stopped")
             break
         nlp_limit = tightened
+        log.info(
+            "coupler back-off %d: the replay peaks at %.0f N over the limit %.0f N in %d coupler-interval(s); "
+            "the NLP's limit down to %.0f N there",
+            len(records),
+            record["replay_peak_N"],
+            limit_N,
+            record["overshooting_intervals"],
+            nlp_limit.min() * limit_N,
+        )
         for c, sides in enumerate(rows):
             # tension and compression: F / limit - 1 <= nlp_limit - 1, -1 - F / limit <= nlp_limit - 1
             for side in sides:

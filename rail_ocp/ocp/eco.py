@@ -42,7 +42,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
-from rail_ocp.ocp.coupler_backoff import hold_coupler_limit
+from rail_ocp.ocp.coupler_backoff import coupler_forces_N, hold_coupler_limit
 from rail_ocp.ocp.limits import adhesion_limit, max_coupler_force_N, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
@@ -1327,13 +1327,6 @@ def solve_eco(
 
 COUPLER_BINDS = 0.999
 """A coupler limit binds where the optimum's peak coupler force reaches this share of it."""
-
-
-def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
-    """Every coupler's force (tension positive) at every sample of ``sol``
-    (couplers by rows, in the order of ``model.coupler_names``)."""
-    n = len(sol.time_s)
-    return np.array(model.coupler_forces.map(n)(sol.states[: model.nx], np.asarray(sol.p))).reshape(-1, n)
 
 
 def peak_coupler_force_N(model: TrainModel, sol: Solution) -> float | None:
