@@ -921,7 +921,7 @@ def eco(
             if limit_N is not None:
                 text += f" (limit {limit_N / 1e3:.0f} kN, {s['limits']['max_coupler_force_source']})"
             cost = s.get("coupler_limit", {})
-            if cost.get("binds"):
+            if "energy_rise_kWh" in cost:  # a binding limit (not with --minimum-time)
                 text += f"; the limit binds and costs {cost['energy_rise_kWh']:.2f} kWh ({cost['energy_rise']:+.2%})"
             if "backoff_rounds" in cost:
                 text += (

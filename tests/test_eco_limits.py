@@ -129,3 +129,12 @@ def test_the_path_rows_of_a_coupler_limit_are_its_constraint_rows(model) -> None
         assert upper.shape == lower.shape == (4, 3)
         assert g[upper].ravel() == pytest.approx(forces_N[c] / limit_N - 1.0, rel=1e-12, abs=1e-12)
         assert g[lower].ravel() == pytest.approx(-1.0 - forces_N[c] / limit_N, rel=1e-12, abs=1e-12)
+
+
+def test_the_minimum_time_replay_keeps_a_binding_coupler_limit_too(model) -> None:
+    limit_N = 119.586e3  # the eco tests' limit: the flat-out start pulls harder
+    s = solve_eco(model, replace(EcoSettings(), max_coupler_force_N=limit_N), minimum_time=True).summary
+    assert s["coupler_limit"]["binds"] is True and "energy_rise_kWh" not in s["coupler_limit"]
+    assert s["coupler_limit"]["backoff"][0]["replay_peak_N"] > limit_N * 1.01  # without the back-off
+    assert s["roundtrip"]["max_coupler_force_N"] <= limit_N * 1.001
+    assert s["coupler_limit"]["replay_held"] is True

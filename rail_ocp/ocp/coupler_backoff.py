@@ -41,6 +41,9 @@ BACKOFF_MARGIN = 2e-3
 """Each tightening lowers an interval's limit by its overshoot plus this share of the limit
 (the swing does not shrink exactly with the quasi-static force it rides on)."""
 
+BACKOFF_GAIN = 1.0
+"""The share of the overshoot by which the NLP's limit comes down in each round."""
+
 
 def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
     """Every coupler's force (tension positive) at every sample of ``sol``, couplers by rows
@@ -127,7 +130,7 @@ def hold_coupler_limit(
         held = bool(peaks.max() <= 1.0 + REPLAY_TOLERANCE)
         if held or len(records) > max_rounds:
             break
-        tightened = np.where(over, nlp_limit - (peaks - 1.0) - BACKOFF_MARGIN, nlp_limit)
+        tightened = np.where(over, nlp_limit - BACKOFF_GAIN * (peaks - 1.0) - BACKOFF_MARGIN, nlp_limit)
         if tightened.min() <= 0.0:
             log.warning("the coupler back-off would lower the NLP's limit to zero: stopped")
             break
