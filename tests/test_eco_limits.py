@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from rail_ocp.model.train_model import ModelOptions, TrainModel
+from rail_ocp.ocp.coupler_backoff import hold_coupler_limit
 from rail_ocp.ocp.eco import EcoSettings, solve_eco
 from rail_ocp.ocp.limits import adhesion_limit, coupler_constraints, coupler_limit
 from rail_ocp.ocp.problem import TrainOcp
-from rail_ocp.ocp.settings import IpoptSettings
+from rail_ocp.ocp.settings import InverseError, IpoptSettings
 from rail_ocp.ocp.transcription import transcribe
 from rail_ocp.scenario import load_route
 from rail_ocp.scenario.consist import load_consist
@@ -138,3 +140,45 @@ def test_the_minimum_time_replay_keeps_a_binding_coupler_limit_too(model) -> Non
     assert s["coupler_limit"]["backoff"][0]["replay_peak_N"] > limit_N * 1.01  # without the back-off
     assert s["roundtrip"]["max_coupler_force_N"] <= limit_N * 1.001
     assert s["coupler_limit"]["replay_held"] is True
+
+
+class _FailingTranscription:
+    """A solved NLP of two intervals whose tightened solve fails (Ipopt's error)."""
+
+    n_int = 2
+
+    def __init__(self, model: TrainModel) -> None:
+        self.problem = TrainOcp(model)
+        coupler_limit(self.problem, 1.0)
+        self.solves = 0
+
+    def path_rows(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros((2, 3), dtype=int) + 2 * index, np.zeros((2, 3), dtype=int) + 2 * index + 1
+
+    def bounds(self) -> SimpleNamespace:
+        return SimpleNamespace(ubg=np.zeros(6))
+
+    def solve(self, *args, **kwargs) -> None:
+        self.solves += 1
+        raise InverseError("Ipopt did not converge with the coupler limit tightened: status Infeasible")
+
+
+def test_a_failed_tightened_solve_keeps_the_last_optimum_and_says_so(model, caplog) -> None:
+    states = np.zeros((model.nx, 9))  # the initial state and 4 samples in each of 2 intervals
+    states[model.slices()["e"], 5:] = 0.01  # stretched couplers in the second interval
+    sol = SimpleNamespace(time_s=np.arange(9.0), states=states, p=model.p0)
+    each_N = np.abs(np.array(model.coupler_forces(states, model.p0))).max(axis=1)
+    forces_N = each_N.max()
+    assert forces_N > 0
+    tr, res = _FailingTranscription(model), SimpleNamespace(w=None, lam_w=None, lam_g=None, iterations=7)
+    replayed = (sol, "the first replay")
+    with caplog.at_level("WARNING", logger="rail_ocp.ocp.coupler_backoff"):
+        out, again, record = hold_coupler_limit(model, tr, res, 0.8 * forces_N, replayed, None, 5)
+    assert tr.solves == 1 and out is res and again is replayed
+    assert record["held"] is False and record["rounds"] == 0
+    assert record["nlp_limit_N"] == 0.8 * forces_N  # the limit of the optimum that stands
+    assert record["replay_peak_N"] == pytest.approx(forces_N, rel=1e-12)
+    # the couplers over the limit, in the second interval only
+    assert record["replays"][0]["overshooting_intervals"] == int((each_N > 0.8 * forces_N).sum())
+    assert "by 25.00%" in record["warning"]
+    assert len(caplog.records) == 2 and "Infeasible" in caplog.records[0].getMessage()

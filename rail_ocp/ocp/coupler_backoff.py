@@ -28,6 +28,7 @@ import numpy as np
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.limits import coupler_constraints
+from rail_ocp.ocp.settings import InverseError
 from rail_ocp.ocp.transcription import NlpResult, Transcription
 
 __all__ = ["REPLAY_TOLERANCE", "coupler_forces_N", "hold_coupler_limit"]
@@ -132,9 +133,8 @@ def hold_coupler_limit(
             break
         tightened = np.where(over, nlp_limit - BACKOFF_GAIN * (peaks - 1.0) - BACKOFF_MARGIN, nlp_limit)
         if tightened.min() <= 0.0:
-            log.warning("the coupler back-off would lower the NLP's limit to zero: stopped")
+            log.warning("warning: the coupler back-off would lower the NLP's limit to zero: stopped")
             break
-        nlp_limit = tightened
         log.info(
             "coupler back-off %d: the replay peaks at %.0f N over the limit %.0f N in %d coupler-interval(s); "
             "the NLP's limit down to %.0f N there",
@@ -142,18 +142,23 @@ def hold_coupler_limit(
             record["replay_peak_N"],
             limit_N,
             record["overshooting_intervals"],
-            nlp_limit.min() * limit_N,
+            tightened.min() * limit_N,
         )
         for c, sides in enumerate(rows):
             # tension and compression: F / limit - 1 <= nlp_limit - 1, -1 - F / limit <= nlp_limit - 1
             for side in sides:
                 if side is not None:
-                    bounds.ubg[side] = nlp_limit[c, :, None] - 1.0
+                    bounds.ubg[side] = tightened[c, :, None] - 1.0
         t0 = time.perf_counter()
-        res = tr.solve(
-            res.w, bounds, where=" with the coupler limit tightened", lam_w0=res.lam_w, lam_g0=res.lam_g
-        )
+        try:
+            res = tr.solve(
+                res.w, bounds, where=" with the coupler limit tightened", lam_w0=res.lam_w, lam_g0=res.lam_g
+            )
+        except InverseError as exc:  # the last optimum and its replay stand
+            log.warning("warning: %s: the back-off stopped", exc)
+            break
         solve_s = time.perf_counter() - t0
+        nlp_limit = tightened
         replayed = replay(res)
     rounds = len(records) - 1
     summary = {
