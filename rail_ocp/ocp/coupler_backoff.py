@@ -79,8 +79,9 @@ def hold_coupler_limit(
     Each round: per coupler and interval, the replay's largest force ``F``; where
     ``F > limit_N``, that interval's NLP limit (at every one of its collocation points, both
     tension and compression) comes down by ``F - limit_N`` plus :data:`BACKOFF_MARGIN` of the
-    limit; the same transcription is solved again from the optimum (its variables and
-    multipliers), and replayed. A replay within the limit costs nothing: no solve.
+    limit; the same transcription is solved again from the optimum's variables (and
+    multipliers, which its Ipopt uses only if built with a warm start), and replayed. A
+    replay within the limit costs nothing: no solve.
 
     Parameters
     ----------
