@@ -28,8 +28,8 @@ import numpy as np
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
 from rail_ocp.ocp.limits import coupler_constraints
-from rail_ocp.ocp.settings import InverseError
-from rail_ocp.ocp.transcription import NlpResult, Transcription
+from rail_ocp.ocp.settings import InverseError, IpoptSettings
+from rail_ocp.ocp.transcription import NlpResult, Transcription, transcribe
 
 __all__ = ["REPLAY_TOLERANCE", "coupler_forces_N", "hold_coupler_limit"]
 
@@ -71,6 +71,7 @@ def hold_coupler_limit(
     replayed: tuple[Solution, Any],
     replay: Callable[[NlpResult], tuple[Solution, Any]],
     max_rounds: int,
+    warm_ipopt: IpoptSettings | None = None,
 ) -> tuple[NlpResult, tuple[Solution, Any], dict[str, Any]]:
     """Tighten the NLP's coupler limit where the replay overshoots ``limit_N``, and solve
     again, until the replay keeps it (within :data:`REPLAY_TOLERANCE`) or after
@@ -79,9 +80,11 @@ def hold_coupler_limit(
     Each round: per coupler and interval, the replay's largest force ``F``; where
     ``F > limit_N``, that interval's NLP limit (at every one of its collocation points, both
     tension and compression) comes down by ``F - limit_N`` plus :data:`BACKOFF_MARGIN` of the
-    limit; the same transcription is solved again from the optimum's variables (and
-    multipliers, which its Ipopt uses only if built with a warm start), and replayed. A
-    replay within the limit costs nothing: no solve.
+    limit; the same NLP is solved again from the optimum's variables and multipliers, and
+    replayed. With ``warm_ipopt`` the tightened solves use a second solver of the same NLP
+    built with those settings (a warm start, :data:`rail_ocp.ocp.eco.WARM_IPOPT`: 27 + 7
+    iterations instead of 30 + 23 on 4 km with 10 wagons), else ``tr``'s own. A replay
+    within the limit costs nothing: no solve, no build.
 
     Parameters
     ----------
@@ -99,6 +102,8 @@ def hold_coupler_limit(
         :func:`rail_ocp.ocp.eco.solve_eco`'s round trip is, and what else the caller needs.
     max_rounds
         At most this many solves with a tightened limit.
+    warm_ipopt
+        Ipopt's settings for the tightened solves (``None``: ``tr``'s solver).
 
     Returns
     -------
@@ -106,6 +111,7 @@ def hold_coupler_limit(
         The last optimum, its replay and a record for the summary: ``held`` (the replay
         keeps the limit), ``rounds`` (tightened solves), ``nlp_limit_N`` (the lowest limit
         the NLP was given), ``replay_peak_N`` (the last replay's largest coupler force),
+        ``build_time_s`` (of the warm solver, 0 without one),
         one entry per replay in ``replays`` (its peak, the NLP's lowest limit, how many
         coupler-intervals overshot, the Ipopt iterations and solve time that gave it; ``None``
         for the first, the caller's solve) and, where the replay does not keep the limit, a
@@ -116,6 +122,8 @@ def hold_coupler_limit(
         raise ValueError(f"{len(rows)} coupler limits in the NLP for {len(model.coupler_names)} couplers")
     nlp_limit = np.ones((len(rows), tr.n_int))  # each coupler's NLP limit per interval, in limit_N
     bounds = tr.bounds()
+    solver: Transcription | None = None if warm_ipopt is not None else tr
+    build_s = 0.0
     records: list[dict[str, Any]] = []
     solve_s = None  # the solve that gave res: not ours in the first round
     while True:
@@ -150,9 +158,22 @@ def hold_coupler_limit(
             for side in sides:
                 if side is not None:
                     bounds.ubg[side] = tightened[c, :, None] - 1.0
+        if solver is None:  # the first tightened solve: build the warm solver
+            assert warm_ipopt is not None
+            solver = transcribe(
+                tr.problem,
+                tr.n_int,
+                tr.h,
+                tr.d,
+                warm_ipopt,
+                "pointwise" if tr.pointwise else "continuous" if tr.continuous else "piecewise_constant",
+                tr.p,
+                interval_lengths=tr.h_k,
+            )
+            build_s = solver.build_time_s
         t0 = time.perf_counter()
         try:
-            res = tr.solve(
+            res = solver.solve(
                 res.w, bounds, where=" with the coupler limit tightened", lam_w0=res.lam_w, lam_g0=res.lam_g
             )
         except InverseError as exc:  # the last optimum and its replay stand
@@ -167,6 +188,7 @@ def hold_coupler_limit(
         "rounds": rounds,
         "nlp_limit_N": float(nlp_limit.min() * limit_N),
         "replay_peak_N": records[-1]["replay_peak_N"],
+        "build_time_s": build_s,
         "replays": records,
     }
     if not held:

@@ -679,6 +679,19 @@ inequalities' slacks by more (the refined intervals' constraints start violated,
 at 1e-9 cut the first steps to 1e-3 of their length)."""
 
 
+def _ipopt_settings(model: TrainModel, settings: EcoSettings, warm: bool) -> IpoptSettings:
+    """Ipopt's settings for a solve of ``model``: from scratch, or started from an optimum's
+    primal-dual point (``warm``, :data:`WARM_IPOPT`)."""
+    from rail_ocp.ocp.defaults import resolve_ipopt
+
+    ipopt = resolve_ipopt(settings.ipopt, model)
+    if model.train.links:
+        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
+    if warm:
+        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
+    return ipopt
+
+
 def _solve(
     ocp: TrainOcp,
     warm: Solution,
@@ -694,14 +707,8 @@ def _solve(
     ``start`` (a transcription on a coarser grid and its optimum) replaces ``warm`` as
     the starting point by its primal-dual point, and Ipopt starts from it
     (:data:`WARM_IPOPT`)."""
-    from rail_ocp.ocp.defaults import resolve_ipopt
-
     ocp.scale_states_like(warm)
-    ipopt = resolve_ipopt(settings.ipopt, ocp.model)
-    if ocp.model.train.links:
-        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
-    if start is not None:
-        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
+    ipopt = _ipopt_settings(ocp.model, settings, warm=start is not None)
     if ocp.in_distance:
         sigma = _sigma_m(warm, settings.rest_speed_mps)
         length_m = float(sigma[-1])
@@ -1257,9 +1264,11 @@ def solve_eco(
     limit_N = applied_limits(model, settings)["max_coupler_force_N"]
     backoff = None
     if limit_N is not None:  # the replay keeps the limit, or the NLP's is tightened where it did not
+        warm_ipopt = _ipopt_settings(model, settings, warm=True)
         res, replay, backoff = hold_coupler_limit(
-            model, tr, res, limit_N, replay, replayed, settings.coupler_backoff_rounds
+            model, tr, res, limit_N, replay, replayed, settings.coupler_backoff_rounds, warm_ipopt
         )
+        build_s += backoff["build_time_s"]
         solve_s += sum(r["solve_time_s"] or 0.0 for r in backoff["replays"])
     rt, (nlp, weights_s, roundtrip, energy_J) = replay
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
