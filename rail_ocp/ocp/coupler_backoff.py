@@ -12,8 +12,8 @@ the optimal controls) overshoots it by the swing's amplitude, 2-6 %. The remedy 
 standard one of robust optimal control: where the replay overshoots, tighten the NLP's
 limit by the overshoot, per coupler and interval, and solve the same NLP again from its
 optimum, until the replay stays within the limit or a round cap is hit. The tightening is a
-change of the constraints' upper bounds (:meth:`Transcription.path_rows`): the NLP, its
-grid and its solver stay as they are.
+change of the constraints' upper bounds (:meth:`Transcription.path_rows`): the NLP and its
+grid stay as they are (a second solver of it starts Ipopt warm).
 """
 
 from __future__ import annotations
