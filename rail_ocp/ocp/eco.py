@@ -42,6 +42,7 @@ from rail_ocp.errors import SettingsError
 from rail_ocp.model.numeric import call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
+from rail_ocp.ocp.coupler_backoff import coupler_forces_N, hold_coupler_limit
 from rail_ocp.ocp.limits import adhesion_limit, max_coupler_force_N, train_limits
 from rail_ocp.ocp.problem import TrainOcp
 from rail_ocp.ocp.settings import IpoptSettings
@@ -141,6 +142,10 @@ class EcoSettings:
         intervals do not resolve the wagons' oscillations, and the NLP is far costlier),
         each started from the previous round's optimum, multipliers included
         (:data:`WARM_IPOPT`).
+    coupler_backoff_rounds
+        Where the replay's coupler forces exceed a coupler limit (the couplers swing
+        between the NLP's points), at most this many solves with the NLP's limit tightened
+        where they did (:func:`rail_ocp.ocp.coupler_backoff.hold_coupler_limit`).
     coupled_mu_init
         Ipopt's initial barrier parameter for a train of many bodies (with links), in
         place of ``ipopt.mu_init``: its coupler and adhesion inequalities (one per coupler
@@ -177,6 +182,7 @@ class EcoSettings:
     couplers_limited: bool = True
     defect_tolerance: PositiveFloat = 2e-5
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
+    coupler_backoff_rounds: Annotated[int, Field(ge=0, le=20)] = 5
     coupled_mu_init: PositiveFloat = 1e-4
     eco_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
@@ -684,6 +690,19 @@ inequalities' slacks by more (the refined intervals' constraints start violated,
 at 1e-9 cut the first steps to 1e-3 of their length)."""
 
 
+def _ipopt_settings(model: TrainModel, settings: EcoSettings, warm: bool) -> IpoptSettings:
+    """Ipopt's settings for a solve of ``model``: from scratch, or started from an optimum's
+    primal-dual point (``warm``, :data:`WARM_IPOPT`)."""
+    from rail_ocp.ocp.defaults import resolve_ipopt
+
+    ipopt = resolve_ipopt(settings.ipopt, model)
+    if model.train.links:
+        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
+    if warm:
+        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
+    return ipopt
+
+
 def _solve(
     ocp: TrainOcp,
     warm: Solution,
@@ -699,14 +718,8 @@ def _solve(
     ``start`` (a transcription on a coarser grid and its optimum) replaces ``warm`` as
     the starting point by its primal-dual point, and Ipopt starts from it
     (:data:`WARM_IPOPT`)."""
-    from rail_ocp.ocp.defaults import resolve_ipopt
-
     ocp.scale_states_like(warm)
-    ipopt = resolve_ipopt(settings.ipopt, ocp.model)
-    if ocp.model.train.links:
-        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
-    if start is not None:
-        ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
+    ipopt = _ipopt_settings(ocp.model, settings, warm=start is not None)
     if ocp.in_distance:
         sigma = _sigma_m(warm, settings.rest_speed_mps)
         length_m = float(sigma[-1])
@@ -1255,19 +1268,39 @@ def solve_eco(
         def declare() -> TrainOcp:
             return minimum_time_problem(model, settings, t_guess)
 
+    refined: tuple[Solution, np.ndarray, np.ndarray] | None = None
     if tr.distance and len(model.train.bodies) == 1:
-        tr, res, rounds, (nlp, weights_s, net_W) = _refine(model, tr, res, declare, settings, passing, output)
+        tr, res, rounds, refined = _refine(model, tr, res, declare, settings, passing, output)
         build_s += sum(r["build_time_s"] for r in rounds)
         solve_s += sum(r["solve_time_s"] for r in rounds)
         summary["refinement"] = rounds
-    else:
-        nlp = _nlp_solution(model, tr, res)
-        weights_s = _quadrature_weights_s(tr, res, tr.problem)
-        brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
-        flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
-        net_W = flows[0] - flows[1]
+
+    def replayed(
+        res: NlpResult, known: tuple[Solution, np.ndarray, np.ndarray] | None = None
+    ) -> tuple[Solution, Any]:
+        """The round trip of ``res`` (``known``: its trajectory, weights and net power)."""
+        if known is None:
+            nlp = _nlp_solution(model, tr, res)
+            weights_s = _quadrature_weights_s(tr, res, tr.problem)
+            brake = np.zeros_like(nlp.time_s) if nlp.brake_N is None else nlp.brake_N
+            flows = np.array(_flows(model, settings).map(len(nlp.time_s))(nlp.states, nlp.voltage_V, brake))
+            known = (nlp, weights_s, flows[0] - flows[1])
+        nlp, weights_s, net_W = known
+        rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, net_W, output)
+        return rt, (nlp, weights_s, roundtrip, energy_J)
+
+    replay = replayed(res, refined)
+    limit_N = applied_limits(model, settings)["max_coupler_force_N"]
+    backoff = None
+    if limit_N is not None:  # the replay keeps the limit, or the NLP's is tightened where it did not
+        warm_ipopt = _ipopt_settings(model, settings, warm=True)
+        res, replay, backoff = hold_coupler_limit(
+            model, tr, res, limit_N, replay, replayed, settings.coupler_backoff_rounds, warm_ipopt
+        )
+        build_s += backoff["build_time_s"]
+        solve_s += sum(r["solve_time_s"] or 0.0 for r in backoff["replays"])
+    rt, (nlp, weights_s, roundtrip, energy_J) = replay
     nlp_bal = energy_balance(model, nlp, settings, weights_s)
-    rt, roundtrip, energy_J = _round_trip(model, tr, res, nlp, weights_s, net_W, output)
     summary |= {
         "route": model.route.name,
         "train": model.train.name,
@@ -1286,8 +1319,12 @@ def solve_eco(
         "roundtrip": roundtrip,
         "wall_time_s": time.perf_counter() - t_start,
     }
-    limit_N = summary["limits"]["max_coupler_force_N"]
-    if not minimum_time and limit_N is not None and summary["max_coupler_force_N"] >= COUPLER_BINDS * limit_N:
+    binds = backoff is not None and (
+        backoff["rounds"] > 0
+        or not backoff["held"]
+        or summary["max_coupler_force_N"] >= COUPLER_BINDS * summary["limits"]["max_coupler_force_N"]
+    )
+    if not minimum_time and binds:
         free = solve_eco(
             model,
             replace(settings, couplers_limited=False),
@@ -1304,8 +1341,19 @@ def solve_eco(
             "energy_rise": summary["energy_kWh"] / free["energy_kWh"] - 1.0,
         }
         summary["wall_time_s"] = time.perf_counter() - t_start
-    elif limit_N is not None:
-        summary["coupler_limit"] = {"binds": False}
+    elif backoff is not None:
+        summary["coupler_limit"] = {"binds": binds}
+    if binds:
+        assert backoff is not None
+        summary["coupler_limit"] |= {
+            "replay_held": backoff["held"],
+            "nlp_limit_N": backoff["nlp_limit_N"],
+            "backoff_rounds": backoff["rounds"],
+            "replay_peak_N": backoff["replay_peak_N"],
+            "backoff": backoff["replays"],
+        }
+        if not backoff["held"]:
+            summary["coupler_limit"]["warning"] = backoff["warning"]
     columns = trajectory_columns(model, rt, settings)
     columns["energy_kWh"] = energy_J / J_PER_KWH  # the replay's quadrature, not the samples' trapezoid
     # between its collocation points the NLP does not see the couplers oscillate (about
@@ -1317,13 +1365,6 @@ def solve_eco(
 
 COUPLER_BINDS = 0.999
 """A coupler limit binds where the optimum's peak coupler force reaches this share of it."""
-
-
-def coupler_forces_N(model: TrainModel, sol: Solution) -> np.ndarray:
-    """Every coupler's force (tension positive) at every sample of ``sol``
-    (couplers by rows, in the order of ``model.coupler_names``)."""
-    n = len(sol.time_s)
-    return np.array(model.coupler_forces.map(n)(sol.states[: model.nx], np.asarray(sol.p))).reshape(-1, n)
 
 
 def peak_coupler_force_N(model: TrainModel, sol: Solution) -> float | None:
