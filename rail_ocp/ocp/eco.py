@@ -56,11 +56,13 @@ from rail_ocp.simulate.integrate import IntegratorSettings, SimulationError, fin
 __all__ = [
     "EcoResult",
     "EcoSettings",
+    "MinimumTime",
     "PointTrain",
     "eco_problem",
     "energy_terms",
     "minimum_time_problem",
     "solve_eco",
+    "solve_minimum_time",
     "speed_limit_expr",
     "trajectory_columns",
     "trajectory_table",
@@ -545,6 +547,84 @@ class EcoResult:
         import pandas as pd
 
         return pd.DataFrame(self.columns)
+
+
+@dataclass(frozen=True)
+class MinimumTime:
+    """The minimum-time optimum an eco run with a time reserve starts from: the NLP's
+    trajectory at every state column (as :func:`_nlp_solution` gives it) and its figures.
+
+    :func:`solve_minimum_time` computes it, and :func:`solve_eco` takes it (``minimum``),
+    so that the runs at several reserves share one minimum-time solve; it holds plain
+    arrays, so it pickles (a Dask task's result) and is kept as ``.npz``
+    (:meth:`arrays`)."""
+
+    time_s: np.ndarray
+    states: np.ndarray
+    voltage_V: np.ndarray
+    brake_N: np.ndarray | None
+    minimum_time_s: float
+    ipopt_iterations: int
+    build_time_s: float
+    solve_time_s: float
+
+    @classmethod
+    def of(cls, model: TrainModel, tr: Any, res: NlpResult) -> MinimumTime:
+        """The record of a solved minimum-time transcription."""
+        nlp = _nlp_solution(model, tr, res)
+        return cls(
+            np.asarray(nlp.time_s),
+            np.asarray(nlp.states),
+            np.asarray(nlp.voltage_V),
+            None if nlp.brake_N is None else np.asarray(nlp.brake_N),
+            float(res.time_s[-1]),
+            int(res.iterations),
+            float(tr.build_time_s),
+            float(tr.solve_time_s),
+        )
+
+    def solution(self, model: TrainModel) -> Solution:
+        """The optimum's trajectory on ``model``, the eco problem's first guess."""
+        if self.states.shape[0] != model.nx:
+            raise SettingsError(
+                f"the minimum-time optimum has {self.states.shape[0]} states, "
+                f"the model of {model.train.name!r} {model.nx}"
+            )
+        return Solution(
+            model, "eco", self.time_s, self.states, self.voltage_V, model.p0, None, None, {}, self.brake_N
+        )
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every field as an array (``numpy.savez``'s keywords; :meth:`from_arrays` reads them)."""
+        out = {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__ if k != "brake_N"}
+        if self.brake_N is not None:
+            out["brake_N"] = self.brake_N
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: Any) -> MinimumTime:
+        """The record :meth:`arrays` wrote (a mapping of name to array, as ``numpy.load`` gives)."""
+        return cls(
+            np.asarray(arrays["time_s"]),
+            np.asarray(arrays["states"]),
+            np.asarray(arrays["voltage_V"]),
+            np.asarray(arrays["brake_N"]) if "brake_N" in arrays else None,
+            float(arrays["minimum_time_s"]),
+            int(arrays["ipopt_iterations"]),
+            float(arrays["build_time_s"]),
+            float(arrays["solve_time_s"]),
+        )
+
+
+def solve_minimum_time(model: TrainModel, settings: EcoSettings) -> MinimumTime:
+    """The minimum-time optimum as :func:`solve_eco` solves it before an eco run with a
+    time reserve: from the quasi-static flat-out run, on its grid, without refinement."""
+    flat = flat_out_run(model, settings.limit_width_m)
+    t_guess = float(flat.time_s[-1])
+    tr, res = _solve(
+        minimum_time_problem(model, settings, t_guess), quasi_static(model, flat), t_guess, settings
+    )
+    return MinimumTime.of(model, tr, res)
 
 
 def graded_lengths(
@@ -1208,6 +1288,7 @@ def solve_eco(
     output: IntegratorSettings | None = None,
     passing: Sequence[PassingPoint] = (),
     earliest_arrival_s: float | None = None,
+    minimum: MinimumTime | None = None,
 ) -> EcoResult:
     """The minimum running time and/or the energy-optimal run, with its round trip.
 
@@ -1230,7 +1311,14 @@ def solve_eco(
         front passes within a time window and speed bounds), for the energy-optimal run.
     earliest_arrival_s
         Arrive no earlier than this (s), for the energy-optimal run.
+    minimum
+        With ``time_reserve``: the minimum-time optimum of this model and these settings
+        (:func:`solve_minimum_time`), used instead of solving it again; the summary's
+        ``minimum_time_*``, ``build_time_s`` and ``solve_time_s`` count its solve as if it
+        had been solved here, ``wall_time_s`` does not.
     """
+    if minimum is not None and time_reserve is None:
+        raise SettingsError("a precomputed minimum-time optimum goes with a time reserve")
     if sum(x is not None and x is not False for x in (trip_time_s, time_reserve, minimum_time or None)) != 1:
         raise SettingsError("give exactly one of a trip time, a time reserve or minimum time")
     t_start = time.perf_counter()
@@ -1240,12 +1328,14 @@ def solve_eco(
     warm = quasi_static(model, flat)
     if minimum_time or time_reserve is not None:
         t_guess = float(flat.time_s[-1])
-        tr, res = _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
-        build_s, solve_s = tr.build_time_s, tr.solve_time_s
-        summary["minimum_time_s"] = float(res.time_s[-1])
-        summary["minimum_time_ipopt_iterations"] = res.iterations
-        warm = _nlp_solution(model, tr, res)
-        trip_time_s = float(res.time_s[-1]) * (1.0 + (time_reserve or 0.0))
+        if minimum is None:
+            tr, res = _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
+            minimum = MinimumTime.of(model, tr, res)
+        build_s, solve_s = minimum.build_time_s, minimum.solve_time_s
+        summary["minimum_time_s"] = minimum.minimum_time_s
+        summary["minimum_time_ipopt_iterations"] = minimum.ipopt_iterations
+        warm = minimum.solution(model)
+        trip_time_s = minimum.minimum_time_s * (1.0 + (time_reserve or 0.0))
     if not minimum_time:
         assert trip_time_s is not None
         if trip_time_s < flat.time_s[-1] * 0.98:
