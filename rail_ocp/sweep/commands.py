@@ -41,6 +41,8 @@ __all__ = [
     "Command",
     "controller_parameters",
     "execute",
+    "execute_minimum_time",
+    "minimum_time_group",
     "model_for",
     "parameter_pattern",
     "parameter_vector",
@@ -442,7 +444,9 @@ def starting_check(model: TrainModel) -> None:
 def _eco(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     """``railocp eco``: the energy-optimal run under ``trip_time`` (s) or ``time_reserve``
     (percent over the minimum running time, as ``--time-reserve``), or with
-    ``minimum_time`` the minimum running time alone; ``interval`` is ``--interval``."""
+    ``minimum_time`` the minimum running time alone; ``interval`` is ``--interval``. With
+    ``time_reserve``, ``_minimum`` (a :class:`~rail_ocp.ocp.eco.MinimumTime`, see
+    :func:`execute_minimum_time`) is the minimum-time optimum to start from."""
     from rail_ocp.ocp.eco import EcoSettings, solve_eco
 
     starting_check(model)
@@ -454,6 +458,7 @@ def _eco(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any],
         time_reserve=None if reserve is None else reserve / 100.0,
         minimum_time=bool(s.get("minimum_time", False)),
         output=_integrator(s),
+        minimum=None if reserve is None else s.get("_minimum"),
     )
     return result.summary, {"eco": result.frame} if s["_save"] == "solution" else {}
 
@@ -576,8 +581,62 @@ def _worker_name() -> str:
         return "local"
 
 
-def execute(command: str, settings: Settings, save: str = "summary") -> dict[str, Any]:
+# The eco settings the minimum-time solve before a time reserve's run depends on, besides
+# the model keys (``dt`` sets only the round trip's output).
+_MINIMUM_TIME_SETTINGS = ("interval",)
+
+
+def minimum_time_group(command: str, settings: Settings) -> Settings | None:
+    """What the minimum-time solve of an ``eco`` scenario with a ``time_reserve`` depends
+    on: the model keys (defaults filled in) and ``interval``; the scenarios of one group
+    start from the same minimum-time optimum. ``None`` for any other scenario."""
+    if command != "eco" or settings.get("time_reserve") is None:
+        return None
+    keys = dict(zip(MODEL_KEYS, model_key(settings, COMMANDS[command]), strict=True))
+    return keys | {k: settings[k] for k in _MINIMUM_TIME_SETTINGS if k in settings}
+
+
+def execute_minimum_time(group: Settings) -> dict[str, Any]:
+    """Solve a group's minimum-time problem (:func:`minimum_time_group`) once, for
+    :func:`execute` to start each of the group's reserves from; never raises for the
+    group's own errors (a train that cannot climb the route, an Ipopt failure).
+
+    Returns
+    -------
+    dict
+        ``status``, ``error``, ``minimum`` (the :class:`~rail_ocp.ocp.eco.MinimumTime`, or
+        ``None`` where it failed), ``warnings`` (the solve's logged warnings, a list),
+        ``run_s``, ``worker``.
+    """
+    from rail_ocp.ocp.eco import EcoSettings, solve_minimum_time
+
+    collect = _Collect()
+    logger = logging.getLogger("rail_ocp")
+    logger.addHandler(collect)
+    out: dict[str, Any] = {"status": "ok", "error": None, "minimum": None, "worker": _worker_name()}
+    t0 = time.perf_counter()
+    try:
+        model, _ = model_for(group, COMMANDS["eco"])
+        starting_check(model)
+        settings = EcoSettings(**({"interval_m": group["interval"]} if "interval" in group else {}))
+        out["minimum"] = solve_minimum_time(model, settings)
+    except Exception as exc:  # the group's failure is each of its scenarios' failure
+        out["status"], out["error"] = "failed", _one_line(exc)
+    finally:
+        logger.removeHandler(collect)
+    out["run_s"] = time.perf_counter() - t0
+    out["warnings"] = collect.messages
+    return out
+
+
+def execute(
+    command: str, settings: Settings, save: str = "summary", minimum: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Run one scenario; never raises for the scenario's own errors.
+
+    ``minimum``: for an ``eco`` scenario with a ``time_reserve``, its group's
+    :func:`execute_minimum_time` result; the scenario starts from that optimum, or fails
+    with its error.
 
     Returns
     -------
@@ -602,6 +661,11 @@ def execute(command: str, settings: Settings, save: str = "summary") -> dict[str
         "worker": _worker_name(),
         "machine": machine_line(),
     }
+    if minimum is not None and minimum["status"] != "ok":
+        out |= {"error": minimum["error"], "status": "failed", "model_s": 0.0, "run_s": 0.0}
+        out["warnings"] = "; ".join(minimum["warnings"]) or None
+        return out
+    extra = {} if minimum is None else {"_minimum": minimum["minimum"]}
     t0 = time.perf_counter()
     try:
         model, cached = model_for(settings, cmd)
@@ -612,7 +676,7 @@ def execute(command: str, settings: Settings, save: str = "summary") -> dict[str
         if changes and not cmd.accepts_parameters:
             raise SettingsError(f"the {command} command takes no model parameters, got {', '.join(changes)}")
         p = parameter_vector(model, changes)
-        summ, tables = cmd.run(model, p, settings | {"_save": save})
+        summ, tables = cmd.run(model, p, settings | {"_save": save} | extra)
         out["summary"], out["tables"] = summ, tables
     except Exception as exc:  # a scenario's failure is recorded, the sweep goes on
         out["status"], out["error"] = "failed", _one_line(exc)
@@ -621,5 +685,6 @@ def execute(command: str, settings: Settings, save: str = "summary") -> dict[str
     finally:
         logger.removeHandler(collect)
     out["run_s"] = time.perf_counter() - t1
-    out["warnings"] = "; ".join(collect.messages) or None
+    shared = [] if minimum is None else minimum["warnings"]
+    out["warnings"] = "; ".join(shared + collect.messages) or None
     return out

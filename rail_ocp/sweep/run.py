@@ -7,6 +7,15 @@ parameter changes go through the parameter vector. The driver writes each result
 arrives: ``DIR/runs/<id>/summary.json``, written atomically and last, is what makes a run
 count as done, so a sweep that is interrupted (Ctrl-C, a crash, a killed driver) resumes
 where it stopped. Failed runs leave ``error.json`` and are run again by the next sweep.
+
+The ``eco`` scenarios with a ``time_reserve`` that share a model and grid
+(:func:`rail_ocp.sweep.commands.minimum_time_group`) share one minimum-time solve: a task
+per group (:func:`rail_ocp.sweep.commands.execute_minimum_time`) whose result the group's
+scenarios take as an argument, so that Dask runs them, on any worker, once it has finished
+(and several groups' minimum times side by side). Its optimum is kept in
+``DIR/runs/<group id>/`` (``minimum_time.npz``, then ``summary.json``), where a later sweep
+finds it instead of solving it again; a group whose scenarios have all finished is not
+solved at all. A failed minimum time fails each of its group's scenarios with its error.
 """
 
 from __future__ import annotations
@@ -25,19 +34,21 @@ import pandas as pd
 
 from rail_ocp.errors import RailOcpError
 from rail_ocp.io.files import write_atomic, write_csv, write_json
-from rail_ocp.sweep.commands import execute
+from rail_ocp.sweep.commands import execute, execute_minimum_time, minimum_time_group
 from rail_ocp.sweep.spec import Scenario, SweepSpec, load_spec
 
 if TYPE_CHECKING:
     from distributed import Client
 
-__all__ = ["connect", "finished", "flatten_summary", "run"]
+__all__ = ["MINIMUM_TIME", "connect", "finished", "flatten_summary", "minimum_time_groups", "run"]
 
 log = logging.getLogger(__name__)
 
 # Summary entries that repeat the inputs (the route's and train's names) or hold no figure.
 _NOT_FIGURES = ("method", "route", "train", "sections")
 TIMING_COLUMNS = ("model_s", "model_cached", "run_s", "worker", "machine", "warnings")
+MINIMUM_TIME = "eco-minimum-time"
+"""The command name in a minimum-time group's id (a :class:`Scenario` of the group's settings)."""
 
 
 def flatten_summary(summ: dict[str, Any]) -> dict[str, Any]:
@@ -57,13 +68,65 @@ def flatten_summary(summ: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def _row(scenario: Scenario, axes: list[str], result: dict[str, Any]) -> dict[str, Any]:
+def _row(
+    scenario: Scenario, axes: list[str], result: dict[str, Any], group: str | None = None
+) -> dict[str, Any]:
     row: dict[str, Any] = {"id": scenario.id}
     row |= {axis: scenario.settings.get(axis) for axis in axes}
     row |= {"status": result["status"], "error": result["error"]}
     row |= flatten_summary(result["summary"])
     row |= {k: result.get(k) for k in TIMING_COLUMNS}
+    if group is not None:
+        row["minimum_time_id"] = group
     return row
+
+
+def minimum_time_groups(scenarios: list[Scenario]) -> dict[str, tuple[dict[str, Any], list[str]]]:
+    """The minimum-time groups of ``scenarios`` (:func:`rail_ocp.sweep.commands.minimum_time_group`),
+    in the order they first appear: by group id, the group's settings and its scenarios' ids."""
+    groups: dict[str, tuple[dict[str, Any], list[str]]] = {}
+    for s in scenarios:
+        settings = minimum_time_group(s.command, s.settings)
+        if settings is not None:
+            gid = Scenario(MINIMUM_TIME, settings).id
+            groups.setdefault(gid, (settings, []))[1].append(s.id)
+    return groups
+
+
+def _stored_minimum(run_dir: Path) -> dict[str, Any] | None:
+    """A group's minimum-time result kept in ``run_dir``, as the task gave it, or ``None``."""
+    import numpy as np
+
+    from rail_ocp.ocp.eco import MinimumTime
+
+    try:
+        doc = json.loads((run_dir / "summary.json").read_text())
+        with np.load(run_dir / "minimum_time.npz") as arrays:
+            minimum = MinimumTime.from_arrays(arrays)
+    except (OSError, ValueError, KeyError):
+        return None
+    return {"status": "ok", "error": None, "minimum": minimum, "warnings": doc["warnings"]}
+
+
+def _record_minimum(run_dir: Path, settings: dict[str, Any], result: dict[str, Any]) -> None:
+    """Keep a group's minimum-time result; ``summary.json`` last, so that it marks a complete one."""
+    import numpy as np
+
+    doc = {"command": MINIMUM_TIME, "settings": settings, "error": result["error"]}
+    doc |= {k: result[k] for k in ("run_s", "worker", "warnings")}
+    if result["status"] != "ok":
+        write_json(doc, run_dir / "error.json")
+        return
+    minimum = result["minimum"]
+
+    def save(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez(f, **minimum.arrays())
+
+    write_atomic(run_dir / "minimum_time.npz", save)
+    doc |= {"minimum_time_s": minimum.minimum_time_s, "ipopt_iterations": minimum.ipopt_iterations}
+    write_json(doc, run_dir / "summary.json")
+    (run_dir / "error.json").unlink(missing_ok=True)
 
 
 def _done(run_dir: Path) -> dict[str, Any] | None:
@@ -212,33 +275,70 @@ def _run_pending(
     spec: SweepSpec, pending: list[Scenario], axes: list[str], rows: dict[str, dict[str, Any]],
     out: Path | None, client: Client | None, scheduler: str | None, workers: int | None, progress: bool,
 ) -> None:  # fmt: skip
-    """Submit the pending scenarios, and record each result as it arrives."""
+    """Submit the pending scenarios (after their groups' minimum-time tasks), and record
+    each result as it arrives."""
     save = spec.save
+    groups = minimum_time_groups(pending)
+    group_of = {sid: gid for gid, (_, ids) in groups.items() for sid in ids}
     with connect(client, scheduler, workers) as c, _progress(progress, len(pending)) as tick:
         from distributed import as_completed
 
-        futures = []
         token = uuid.uuid4().hex[:8]  # this sweep's tasks, whatever the cluster still holds
+        minimum: dict[str, Any] = {}  # group id -> the future of its minimum-time result
+        solving: dict[str, str] = {}  # a minimum-time task's key -> its group id
+        for gid, (settings, _) in groups.items():
+            stored = None if out is None else _stored_minimum(out / "runs" / gid)
+            if stored is not None:
+                minimum[gid] = c.scatter([stored], hash=False)[0]  # a list: a dict scatters its values
+            else:
+                minimum[gid] = c.submit(execute_minimum_time, settings, key=f"{MINIMUM_TIME}-{gid}-{token}")
+                solving[minimum[gid].key] = gid
+        if groups:
+            log.info("sweep: %d minimum-time groups, %d to solve", len(groups), len(solving))
+        futures = []
         for s in pending:
-            fut = c.submit(execute, s.command, s.settings, save, key=f"{s.command}-{s.id}-{token}")
+            shared = () if s.id not in group_of else (minimum[group_of[s.id]],)
+            fut = c.submit(execute, s.command, s.settings, save, *shared, key=f"{s.command}-{s.id}-{token}")
             futures.append((fut, s))
         scenario_of = {fut.key: s for fut, s in futures}
         failed = 0
         started = time.perf_counter()
         try:
-            for fut in as_completed([f for f, _ in futures]):
+            waiting = [f for f, _ in futures] + [minimum[gid] for gid in solving.values()]
+            for fut in as_completed(waiting):
+                if fut.key in solving:
+                    gid = solving[fut.key]
+                    _take_minimum(fut, groups[gid][0], None if out is None else out / "runs" / gid)
+                    continue
                 scenario = scenario_of[fut.key]
-                _take(fut, scenario, axes, rows, out)
+                _take(fut, scenario, axes, rows, out, group_of.get(scenario.id))
                 failed += rows[scenario.id]["status"] != "ok"
                 tick(failed)
         except BaseException:  # Ctrl-C, a lost scheduler: what has finished is on disk already
-            c.cancel([f for f, _ in futures])
+            c.cancel([f for f, _ in futures] + list(minimum.values()))
             raise
         log.info("sweep: %d runs in %.2f s", len(futures), time.perf_counter() - started)
 
 
+def _take_minimum(fut: Any, settings: dict[str, Any], run_dir: Path | None) -> None:
+    try:
+        result = fut.result()
+    except Exception as exc:  # the task was lost: its group's scenarios say so themselves
+        log.warning("minimum-time task %s lost: %s", fut.key, exc)
+        return
+    if result["status"] != "ok":
+        log.warning("minimum time of %s failed: %s", settings, result["error"])
+    if run_dir is not None:
+        _record_minimum(run_dir, settings, result)
+
+
 def _take(
-    fut: Any, scenario: Scenario, axes: list[str], rows: dict[str, dict[str, Any]], out: Path | None
+    fut: Any,
+    scenario: Scenario,
+    axes: list[str],
+    rows: dict[str, dict[str, Any]],
+    out: Path | None,
+    group: str | None = None,
 ) -> None:
     try:
         result = fut.result()
@@ -250,7 +350,7 @@ def _take(
             "summary": {},
             "tables": {},
         }
-    row = _row(scenario, axes, result)
+    row = _row(scenario, axes, result, group)
     rows[scenario.id] = row
     if out is not None:
         _record(out / "runs" / scenario.id, scenario, row, result)
