@@ -14,8 +14,9 @@ minimum-time task per group, its optimum the group's reserves' start) and ``per 
 the sweep with :func:`rail_ocp.sweep.run.minimum_time_groups` returning no groups), after
 a warm-up sweep (shared) in which the workers build the models. For
 each: the wall time, the CPU seconds of the workers and the driver, the minimum-time
-problems the workers declared (counted on the workers), and the largest relative
-difference of the energies from the first run's.
+problems the workers declared (counted on the workers), the largest relative
+difference of the energies from the first run's, and how many of each track's reserves
+each worker ran.
 
 Writes ``results/sweep_reserves.json``, with the load average before and after.
 """
@@ -110,6 +111,11 @@ def main() -> None:
                     "minimum_time_solves": solves,
                     "ok": int((frame["status"] == "ok").sum()),
                     "energy_rel_diff_max": diff,
+                    # how many of each track's reserves each worker ran
+                    "reserves_per_worker": {
+                        route: rows["worker"].value_counts().sort_index().tolist()
+                        for route, rows in frame.groupby("route")
+                    },
                 }
             )
             print(json.dumps(runs[-1]))
