@@ -8,6 +8,8 @@ binds)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -222,6 +224,44 @@ def test_a_train_with_couplers_starts_the_barrier_at_coupled_mu_init(monkeypatch
         eco._solve(eco.minimum_time_problem(model, settings, t_s), quasi_static(model, flat), t_s, settings)
     assert seen["mu_init"] == (3e-5 if coupled else settings.ipopt.mu_init)
     assert settings.ipopt.mu_init != 3e-5
+
+
+@pytest.mark.parametrize(
+    ("fidelity", "given", "expected"),
+    [("point", None, None), ("vehicle", None, 2e-3), ("vehicle", 1e-5, 1e-5)],
+)
+def test_a_train_with_couplers_factorises_at_coupled_mumps_pivtol(monkeypatch, fidelity, given, expected):
+    """MUMPS's pivot tolerance is ``EcoSettings.coupled_mumps_pivtol`` for a train with
+    couplers (at Ipopt's 1e-6 its KKT matrix's factorisation needs several refinement
+    solves per iteration, docs/performance.md), unless the Ipopt settings give one; a
+    train of one body keeps Ipopt's default."""
+    seen = {}
+
+    def transcribe(ocp, n, h, degree, ipopt, *args, **kwargs):
+        seen["pivtol"] = ipopt.options.get("mumps_pivtol")
+        raise _Transcribed
+
+    monkeypatch.setattr(eco, "transcribe", transcribe)
+    model = _model(fidelity)
+    settings = eco.EcoSettings(coupled_mumps_pivtol=2e-3)
+    if given is not None:
+        options = dict(settings.ipopt.options) | {"mumps_pivtol": given}
+        settings = replace(settings, ipopt=replace(settings.ipopt, options=options))
+    flat = eco.flat_out_run(model, settings.limit_width_m)
+    t_s = float(flat.time_s[-1])
+    # a warm start (the coupler back-off's solves) too
+    assert eco._ipopt_settings(model, settings, warm=True).options.get("mumps_pivtol") == expected
+    with pytest.raises(_Transcribed):
+        eco._solve(eco.minimum_time_problem(model, settings, t_s), quasi_static(model, flat), t_s, settings)
+    assert seen["pivtol"] == expected
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0, -1e-4, float("nan")])
+def test_coupled_mumps_pivtol_must_lie_between_0_and_1(value):
+    from rail_ocp.errors import SettingsError
+
+    with pytest.raises(SettingsError, match="coupled_mumps_pivtol"):
+        eco.EcoSettings(coupled_mumps_pivtol=value)
 
 
 @pytest.mark.parametrize("value", [0.0, -1e-4, float("nan"), float("inf")])

@@ -154,6 +154,15 @@ class EcoSettings:
         longest horizon allowed (the class 232 with 10 wagons on the first 4 km of
         CH_StGallen_Wil: 139 minimum-time iterations at 0.1, 56 at 1e-3, 34 at 1e-4, 49
         at 1e-6; the eco problem 28 at 0.1 and at 1e-4; ``docs/performance.md``).
+    coupled_mumps_pivtol
+        MUMPS's pivot tolerance (Ipopt's ``mumps_pivtol``, default 1e-6) for a train of many
+        bodies, unless ``ipopt.options`` sets one. At 1e-6 the KKT matrix's factorisation
+        is inaccurate (the class 232 with 10 wagons on the first 4 km of CH_StGallen_Wil:
+        residual ratio 4e-3 after the first solve, up to 10 refinement solves per
+        iteration, the tolerance raised by Ipopt three times with a refactorisation each):
+        285 solves in the minimum time's 32 iterations, 65 at 1e-3 (83 at 1e-4, 64 at
+        1e-2), the same iterations and optimum, 2.1 times less CPU in the search direction
+        (``docs/performance.md``, "Trains of many bodies").
     eco_mu_init
         In distance mode, Ipopt's initial barrier parameter for the energy-optimal
         problem's first solve (from the uniformly slowed flat-out run, or the minimum-time
@@ -184,6 +193,7 @@ class EcoSettings:
     refinement_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     coupler_backoff_rounds: Annotated[int, Field(ge=0, le=20)] = 5
     coupled_mu_init: PositiveFloat = 1e-4
+    coupled_mumps_pivtol: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3
     eco_mu_init: PositiveFloat = 1e-4
     ipopt: IpoptSettings = field(
         default_factory=lambda: IpoptSettings(
@@ -697,7 +707,8 @@ def _ipopt_settings(model: TrainModel, settings: EcoSettings, warm: bool) -> Ipo
 
     ipopt = resolve_ipopt(settings.ipopt, model)
     if model.train.links:
-        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init)
+        pivtol = {"mumps_pivtol": settings.coupled_mumps_pivtol}
+        ipopt = replace(ipopt, mu_init=settings.coupled_mu_init, options=pivtol | ipopt.options)
     if warm:
         ipopt = replace(ipopt, **WARM_IPOPT, options=WARM_IPOPT_OPTIONS | ipopt.options)
     return ipopt
