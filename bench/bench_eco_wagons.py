@@ -21,7 +21,10 @@ What is measured, per number of wagons
   gets (``energy_vs_point_same_grid``, ``refinement_rounds=0``): the fidelities' own
   difference, without the coarser grid's error;
 * with ``--baseline-mu M``: each case again with ``EcoSettings.coupled_mu_init = M``
-  (0.1: the barrier start every train had before), run right after it in the same process.
+  (0.1: the barrier start every train had before), run right after it in the same process;
+* with ``--baseline-pivtol P``: each case again with ``EcoSettings.coupled_mumps_pivtol = P``
+  (1e-6: Ipopt's default, every train's before), likewise;
+* with ``--no-point``: without the point train's runs (the energy comparison).
 
 ``--km L`` cuts the line to its first ``L`` km (0: the whole 29.6 km). Results are printed
 and written to ``<out>/eco_wagons.json`` after every case (a partial run keeps its rows).
@@ -64,7 +67,7 @@ def _route(km: float):
     )
 
 
-def _case(route, wagons: int, reserve: float, mu_init: float | None) -> dict:
+def _case(route, wagons: int, reserve: float, changes: dict, with_point: bool = True) -> dict:
     from rail_ocp.model.train_model import ModelOptions, TrainModel
     from rail_ocp.ocp import eco
     from rail_ocp.ocp.eco_windows import point_model
@@ -72,23 +75,26 @@ def _case(route, wagons: int, reserve: float, mu_init: float | None) -> dict:
 
     train = load_consist("class232_freight", wagons=wagons, load="loaded", fidelity="vehicle")
     model = TrainModel(train, route, ModelOptions(yaw=False))
-    settings = eco.EcoSettings()
-    if mu_init is not None:
-        settings = replace(settings, coupled_mu_init=mu_init)
+    settings = replace(eco.EcoSettings(), **changes)
     t0, c0 = time.perf_counter(), time.process_time()
     result = eco.solve_eco(model, settings, time_reserve=reserve)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s = result.summary
-    point = eco.solve_eco(point_model(model), settings, trip_time_s=s["trip_time_limit_s"]).summary
-    # the point train on the grid the vehicle fidelity gets (no refinement by the defect)
-    same_grid = replace(settings, refinement_rounds=0)
-    point_grid = eco.solve_eco(point_model(model), same_grid, trip_time_s=s["trip_time_limit_s"]).summary
+    nan = {"energy_kWh": float("nan")}
+    point = point_grid = nan
+    if with_point:
+        point = eco.solve_eco(point_model(model), settings, trip_time_s=s["trip_time_limit_s"]).summary
+        # the point train on the grid the vehicle fidelity gets (no refinement by the defect)
+        same_grid = replace(settings, refinement_rounds=0)
+        point_grid = eco.solve_eco(point_model(model), same_grid, trip_time_s=s["trip_time_limit_s"]).summary
+    iterations = s["minimum_time_ipopt_iterations"] + s["ipopt_iterations"]
     return {
         "route": route.name,
         "km": (route.length_m - route.start_rear_position_m) / 1000.0,
         "wagons": wagons,
         "states": model.nx,
         "coupled_mu_init": settings.coupled_mu_init,
+        "coupled_mumps_pivtol": settings.coupled_mumps_pivtol,
         "wall_time_s": wall,
         "cpu_time_s": cpu,
         "minimum_time_s": s["minimum_time_s"],
@@ -108,6 +114,7 @@ def _case(route, wagons: int, reserve: float, mu_init: float | None) -> dict:
         "energy_vs_point": s["energy_kWh"] / point["energy_kWh"] - 1.0,
         "point_same_grid_energy_kWh": point_grid["energy_kWh"],
         "energy_vs_point_same_grid": s["energy_kWh"] / point_grid["energy_kWh"] - 1.0,
+        "cpu_s_per_iteration": cpu / iterations,
         "seconds_per_km": wall / ((route.length_m - route.start_rear_position_m) / 1000.0),
     }
 
@@ -118,17 +125,27 @@ def main() -> None:
     ap.add_argument("--km", type=float, default=0.0, help="first km of the line (0: all of it)")
     ap.add_argument("--reserve", type=float, default=0.10, help="time reserve over the minimum time")
     ap.add_argument("--baseline-mu", type=float, default=None, help="rerun each case at this coupled_mu_init")
+    ap.add_argument(
+        "--baseline-pivtol", type=float, default=None, help="rerun each case at this coupled_mumps_pivtol"
+    )
+    ap.add_argument("--no-point", action="store_true", help="skip the point train's runs")
+    ap.add_argument("--name", default="eco_wagons.json", help="the results file in --out")
     ap.add_argument("--out", type=Path, default=HERE / "results")
     args = ap.parse_args()
     route = _route(args.km)
     out: dict = {"cpu": cpu_model(), **git_state(), "route": route.name, "reserve": args.reserve, "cases": []}
     args.out.mkdir(parents=True, exist_ok=True)
+    variants: list[dict] = [{}]
+    if args.baseline_mu is not None:
+        variants.append({"coupled_mu_init": args.baseline_mu})
+    if args.baseline_pivtol is not None:
+        variants.append({"coupled_mumps_pivtol": args.baseline_pivtol})
     for n in (int(x) for x in args.wagons.split(",") if x):
-        for mu in (None, args.baseline_mu) if args.baseline_mu is not None else (None,):
-            row = _case(route, n, args.reserve, mu)
+        for changes in variants:
+            row = _case(route, n, args.reserve, changes, with_point=not args.no_point)
             print(json.dumps(row), flush=True)
             out["cases"].append(row)
-            (args.out / "eco_wagons.json").write_text(json.dumps(out, indent=2) + "\n")
+            (args.out / args.name).write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":
