@@ -75,6 +75,17 @@ def test_the_eco_run_keeps_the_limits_and_the_time(level_line, optimum, minimum)
     assert s["energy_kWh"] < minimum.summary["energy_kWh"]
 
 
+def test_a_time_reserve_is_the_trip_time_it_sets(level_line, optimum, minimum):
+    """``--time-reserve 20%`` solves the problem ``--trip-time`` would at 1.2 times the
+    minimum running time, from the same start (the slowed flat-out run), so the two agree
+    exactly, as ``--pareto`` and ``railocp eco-table`` (which pass trip times) do."""
+    reserved = eco.solve_eco(level_line, SETTINGS, time_reserve=0.2).summary
+    assert reserved["minimum_time_s"] == minimum.summary["minimum_time_s"]
+    assert reserved["trip_time_limit_s"] == optimum.summary["trip_time_limit_s"]
+    for key in ("energy_kWh", "trip_time_s", "nlp_intervals"):
+        assert reserved[key] == optimum.summary[key], key
+
+
 def test_the_round_trip_agrees_with_the_nlp(optimum, minimum):
     for run in (optimum, minimum):
         rt = run.summary["roundtrip"]

@@ -95,8 +95,8 @@ class _Transcribed(Exception):
 @pytest.mark.parametrize("reserve", [False, True])
 def test_the_eco_problems_first_solve_starts_the_barrier_at_eco_mu_init(coarse, monkeypatch, reserve):
     """The energy-optimal problem's first solve starts Ipopt's barrier at
-    ``EcoSettings.eco_mu_init``, from the slowed flat-out run (a trip time) or from the
-    minimum-time optimum (a time reserve); the minimum-time solve keeps ``ipopt.mu_init``."""
+    ``EcoSettings.eco_mu_init``, with a trip time and with a time reserve (after the
+    minimum-time solve, which keeps ``ipopt.mu_init``)."""
     model, _, _, _, trip_s = coarse
     settings = eco.EcoSettings(eco_mu_init=3e-3, refinement_rounds=0)
     real = eco.transcribe

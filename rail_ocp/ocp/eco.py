@@ -1345,7 +1345,14 @@ def solve_eco(
         build_s, solve_s = minimum.build_time_s, minimum.solve_time_s
         summary["minimum_time_s"] = minimum.minimum_time_s
         summary["minimum_time_ipopt_iterations"] = minimum.ipopt_iterations
-        warm = minimum.solution(model)
+        if len(model.train.bodies) > 1:
+            # from the minimum-time optimum with its deflections: 28 eco iterations with 10
+            # wagons on 4 km, 36 from the slowed flat-out run's quasi-static ones
+            warm = minimum.solution(model)
+        # a train of one body starts from the slowed flat-out run, as with a trip time
+        # (`--pareto`, `railocp eco-table`): the class 232 with 20 wagons on
+        # SE_Vasteras_Kolback at 20 % found 238.81 kWh from it (round trip 5e-6, 57 s of
+        # CPU) and 255.70 kWh from the minimum-time optimum (1.0 % off, 252 s)
         trip_time_s = minimum.minimum_time_s * (1.0 + (time_reserve or 0.0))
     if not minimum_time:
         assert trip_time_s is not None
