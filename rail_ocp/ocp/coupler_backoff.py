@@ -166,7 +166,7 @@ def hold_coupler_limit(
                 tr.h,
                 tr.d,
                 warm_ipopt,
-                "pointwise" if tr.pointwise else "continuous" if tr.continuous else "piecewise_constant",
+                tr.voltage_profile,
                 tr.p,
                 interval_lengths=tr.h_k,
             )

@@ -289,6 +289,7 @@ class Transcription:
         self.d, self.h, self.n_int = degree, float(interval_s), int(n_intervals)
         if voltage_profile not in ("piecewise_constant", "continuous", "pointwise"):
             raise InverseError(f"unknown voltage profile {voltage_profile!r}")
+        self.voltage_profile = voltage_profile
         self.continuous = voltage_profile == "continuous"
         self.pointwise = voltage_profile == "pointwise"
         self.braked = problem.braked
