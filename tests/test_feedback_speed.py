@@ -238,3 +238,78 @@ def test_a_background_build_compiles_the_extra_functions_too(tmp_path, monkeypat
             break
         time.sleep(0.1)
     assert not list(cache.glob(".*.casadi"))
+
+
+# ---------------------------------------------------------- the guided bodies' yaw
+def test_the_smoothed_heading_is_the_integral_of_the_smoothed_curvature(model):
+    from rail_ocp.model.geometry import smoothramp, smoothramp_integral
+    from rail_ocp.model.train_model import TrainModel
+
+    s = ca.SX.sym("s")
+    w = 0.05
+    # smoothramp_integral' = smoothramp, and past the transition it is x**2/2 + w**2/56
+    d_ramp = ca.Function("d", [s], [ca.jacobian(smoothramp_integral(s, w), s) - smoothramp(s, w)])
+    grid = np.linspace(-0.2, 0.2, 4001)
+    assert np.abs(np.array(d_ramp.map(grid.size)(grid))).max() < 1e-14
+    after = ca.Function("after", [s], [smoothramp_integral(s, w)])
+    assert float(after(1.0)) == pytest.approx(0.5 + w**2 / 56, rel=1e-14)
+    assert float(after(-w / 2)) == 0.0
+    # the test route: the heading's derivative is the curvature, and the quarter circle turns pi/2
+    geometry = model.geometry
+    d_heading = ca.Function("dh", [s], [ca.jacobian(geometry.heading_expr(s), s) - geometry.curvature_expr(s)])
+    chainage = np.linspace(-1.0, 30.0, 31001)
+    assert np.abs(np.array(d_heading.map(chainage.size)(chainage))).max() < 1e-12
+    heading = ca.Function("h", [s], [geometry.heading_expr(s)])
+    assert float(heading(30.0)) - float(heading(0.0)) == pytest.approx(0.5 * np.pi, rel=1e-14)
+    # and a route with clothoids (kinks of the curvature): in 1 m to 1/2 m^-1, 1 m of arc, out
+    from dataclasses import replace
+
+    curves = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.5), (6.0, 0.5, 0.5), (7.0, 0.5, 0.0), (8.0, 0.0, 0.0))
+    clothoids = TrainModel(model.train, replace(model.route, curvatures=curves)).geometry
+    assert any(dslope != 0.0 for _, _, dslope in clothoids._curvature_breaks)
+    d_heading = ca.Function("dh", [s], [ca.jacobian(clothoids.heading_expr(s), s) - clothoids.curvature_expr(s)])
+    assert np.abs(np.array(d_heading.map(chainage.size)(chainage))).max() < 1e-12
+    h = ca.Function("h", [s], [clothoids.heading_expr(s)])
+    beyond = np.array([9.0, 20.0])  # past the last kink: the exact heading, 0.25 + 0.5 + 0.25 rad
+    np.testing.assert_allclose(np.array(h.map(2)(beyond)).ravel(), clothoids.heading_at(beyond), atol=1e-12)
+    assert clothoids.heading_at(beyond)[0] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_the_guided_bodies_yaw_in_closed_form_is_the_integrated_model(model, monkeypatch):
+    # CVODES integrates the model without the guided bodies' yaw rows, which follow from
+    # their chainage and speed (Eq. 10 as completed); the run must be the integration of
+    # all 42 states, compared at tight tolerances where both are exact to ~1e-8
+    tight = IntegratorSettings(rtol=1e-10, atol=1e-13)
+    closed = _fresh(model, settings=tight)
+    loop = next(v for k, v in integrate._CACHE[model].items() if k[0] == "loop")
+    n_guided = sum(b.guided for b in model.train.bodies)
+    assert loop.dae["x"].numel() == model.nx - 2 * n_guided  # 30 of 42 on the test route
+    monkeypatch.setattr(integrate, "_guided_yaw", lambda m: None)
+    whole = _fresh(model, settings=tight)
+    n = min(closed.time_s.size, whole.time_s.size)
+    np.testing.assert_allclose(closed.states[:, :n], whole.states[:, :n], rtol=0, atol=1e-7)
+    assert closed.journey_time_s == pytest.approx(whole.journey_time_s, abs=1e-9)
+    yaw = model.slices()["psi"]
+    assert np.ptp(whole.states[yaw]) > 1.5  # the train does turn its quarter circle
+
+
+def test_without_the_guided_yaw_rows_the_step_needs_no_cap_and_cvodes_takes_fewer(model, monkeypatch):
+    # the rows driven by a pulse at each curvature transition are gone, and with them the
+    # step cap that kept CVODES from stepping over one: 5,315 steps before, 4,260 now
+    steps = _counting_steps(monkeypatch)
+    _fresh(model)
+    closed = sum(steps)
+    loop = next(v for k, v in integrate._CACHE[model].items() if k[0] == "loop")
+    assert "max_step_size" not in loop.opts
+    steps.clear()
+    monkeypatch.setattr(integrate, "_guided_yaw", lambda m: None)
+    _fresh(model)
+    loop = next(v for k, v in integrate._CACHE[model].items() if k[0] == "loop")
+    assert loop.opts["max_step_size"] == pytest.approx(0.05 / (2 * 1.2 * 0.5))
+    assert closed < 0.85 * sum(steps)
+
+
+def test_no_closed_form_without_yaw_states(train, route):
+    from rail_ocp.model.train_model import ModelOptions, TrainModel
+
+    assert integrate._guided_yaw(TrainModel(train, route, ModelOptions(yaw=False))) is None

@@ -48,6 +48,14 @@ def smoothramp(x: ca.SX, width: float) -> ca.SX:
     return width * u**4 * (2.5 - 3.0 * u + u**2) + ca.fmax(x - 0.5 * width, 0.0)
 
 
+def smoothramp_integral(x: ca.SX, width: float) -> ca.SX:
+    """Integral of :func:`smoothramp`: 0 before the transition, ``x**2 / 2 + width**2 / 56``
+    after it."""
+    u = ca.fmin(ca.fmax(x / width + 0.5, 0.0), 1.0)
+    after = ca.fmax(x - 0.5 * width, 0.0)
+    return width**2 * u**5 * (0.5 - 0.5 * u + u**2 / 7.0) + 0.5 * after**2 + 0.5 * width * after
+
+
 @dataclass
 class RouteGeometry:
     """Smooth CasADi functions of chainage, and exact plan-view geometry, for a route."""
@@ -99,6 +107,21 @@ class RouteGeometry:
                 expr += jump * smoothstep(s - pos, w)
             if dslope != 0.0:
                 expr += dslope * smoothramp(s - pos, w)
+        return expr
+
+    def heading_expr(self, s: ca.SX) -> ca.SX:
+        """Heading (rad) at chainage ``s`` relative to the start, the integral of the
+        smoothed curvature (:meth:`curvature_expr` without tables): its derivative is that
+        curvature to rounding, so a body whose yaw rate is ``kappa(s) v`` turns by exactly
+        this (Eq. 10 as completed in docs/model.md). Built from the breakpoints; a route
+        read through tables (more than :attr:`TABLE_THRESHOLD` of them) has none here."""
+        w = self.route.smoothing_length_m
+        expr = self.segments[0][2] * s
+        for pos, jump, dslope in self._curvature_breaks:
+            if jump != 0.0:
+                expr += jump * smoothramp(s - pos, w)
+            if dslope != 0.0:
+                expr += dslope * smoothramp_integral(s - pos, w)
         return expr
 
     def gradient_expr(self, s: ca.SX) -> ca.SX:

@@ -23,6 +23,7 @@ import numpy as np
 from rail_ocp.errors import RailOcpError, SettingsError
 from rail_ocp.interrupt import interruptible
 from rail_ocp.io.progress import report as report_progress
+from rail_ocp.model.compiled import Compiled
 from rail_ocp.model.numeric import call, call_along
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import TrainModel
@@ -166,11 +167,15 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
 
-def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str, float | str]:
-    """CVODES options. With yaw states, the step is capped so that no curve transition is
-    stepped over: the guided bodies' yaw is driven only while a body crosses the smoothed
-    curvature step (width w), which takes w / v seconds; without a cap, and with nothing
-    longitudinal happening there, CVODES can jump across it and miss the curve entirely."""
+def _cvodes_options(
+    model: TrainModel, settings: IntegratorSettings, guided_yaw: bool = True
+) -> dict[str, float | str]:
+    """CVODES options. Where the guided bodies' yaw is integrated (``guided_yaw``), the step
+    is capped so that no curve transition is stepped over: their yaw is driven only while
+    a body crosses the smoothed curvature step (width w), which takes w / v seconds; without
+    a cap, and with nothing longitudinal happening there, CVODES can jump across it and
+    miss the curve entirely. With their yaw in closed form (:class:`_GuidedYaw`) nothing is
+    a pulse: the unguided bodies follow a heading that changes for good in a curve."""
     opts: dict[str, float | str] = {
         "abstol": settings.atol,
         "reltol": settings.rtol,
@@ -183,7 +188,7 @@ def _cvodes_options(model: TrainModel, settings: IntegratorSettings) -> dict[str
         # deflection, 10 wagons on TTOBench's 00_var_speed_limit_100 held 33.4 m/s for
         # 10 s under full brake, 5.7 m/s over a lower limit).
         opts["max_step_size"] = min(settings.dt_s, 1.0)
-    if model.options.yaw and any(k0 or k1 for _, k0, k1 in model.route.curvatures):
+    if guided_yaw and model.options.yaw and any(k0 or k1 for _, k0, k1 in model.route.curvatures):
         v_max = 1.2 * max(v for _, v in model.route.speed_limits_mps)
         opts["max_step_size"] = min(
             opts.get("max_step_size", np.inf), model.route.smoothing_length_m / (2.0 * v_max)
@@ -211,6 +216,74 @@ def finish_point(model: TrainModel) -> tuple[int, float]:
     return body, finish
 
 
+@dataclass(frozen=True)
+class _GuidedYaw:
+    """The guided bodies' yaw in closed form, so that CVODES integrates the other states
+    only. Eq. (10) as completed (docs/model.md) makes a guided body's yaw rate
+    ``kappa(s_j) v_j`` exactly and its yaw the track heading at its chainage (from a start
+    at rest): the smoothed heading :meth:`RouteGeometry.heading_expr`, plus the start's
+    value. Integrated instead, these rows are driven by a pulse ``kappa'(s_j) v_j**2`` at
+    every curvature transition, which CVODES must resolve body by body, with its step
+    capped so as not to step over one; nothing else in the model depends on them except
+    the unguided bodies' yaw (Eq. 15), which reads them as given.
+
+    ``ode`` is the model's right-hand side on the other rows, ``full`` the whole state,
+    both functions of those rows (``y``), the voltage, the brake force and ``p`` (``full``
+    reads ``y`` only), compiled into a library of their own (``compiled``; ``full`` is its
+    extra function)."""
+
+    keep: np.ndarray  # the state rows CVODES integrates
+    ode: ca.Function
+    full: ca.Function
+    compiled: Compiled
+
+    def integrated(self, x: np.ndarray) -> np.ndarray:
+        """The rows of the model's state ``x`` (a vector) that CVODES integrates."""
+        return x[self.keep]
+
+
+def _guided_yaw(model: TrainModel) -> _GuidedYaw | None:
+    """The closed form of :class:`_GuidedYaw` for runs from ``model.initial_state()``, or
+    ``None``: no yaw states, no guided body, a route read through tables (no heading
+    expression), or a start whose guided yaw rates are not ``kappa(s_j) v_j`` (never at
+    rest)."""
+    if not model.options.yaw or model.ode_for_cvodes is not model.ode_with_brake:
+        return None
+    guided = [j for j, b in enumerate(model.train.bodies) if b.guided]
+    if not guided:
+        return None
+    x0 = model.initial_state()
+    sl = model.slices()
+    psi_rows = [sl["psi"].start + j for j in guided]
+    r_rows = [sl["r"].start + j for j in guided]
+    keep = np.array([i for i in range(model.nx) if i not in set(psi_rows) | set(r_rows)])
+    y = ca.SX.sym("y", keep.size)
+    x = ca.SX(model.nx, 1)
+    for k, i in enumerate(keep):
+        x[int(i)] = y[k]
+    s_guided = model.body_positions_expr(x)[guided]  # chainages and speeds are kept rows
+    s0 = ca.evalf(ca.substitute(s_guided, y, ca.DM(x0[keep])))
+    geometry = model.geometry
+    rate0 = np.array(ca.evalf(geometry.curvature_expr(s0))).ravel() * x0[sl["v"]][guided]
+    if not np.allclose(x0[r_rows], rate0, rtol=0.0, atol=1e-12):
+        return None
+    heading = x0[psi_rows] + geometry.heading_expr(s_guided) - ca.evalf(geometry.heading_expr(s0))
+    rate = geometry.curvature_expr(s_guided) * x[sl["v"]][guided]
+    for k in range(len(guided)):
+        x[psi_rows[k]] = heading[k]
+        x[r_rows[k]] = rate[k]
+    u, brake, p = model.u, model.brake, model.p
+    names = ["y", "voltage_V", "brake_N", "p"]
+    rhs = model.ode_with_brake(x, u, brake, p)[keep.tolist()]
+    ode = ca.Function("ode_guided_yaw", [y, u, brake, p], [rhs], names, ["ydot"])
+    full = ca.Function("state_guided_yaw", [y, u, brake, p], [x], names, ["x"])
+    # the check point of TrainModel.ode_for_cvodes_compiled, away from rest
+    y_check = x0[keep] + 0.01
+    u_check = 0.5 * (model.train.voltage_min_V + model.train.voltage_max_V)
+    check = [y_check, np.array(u_check), np.array(0.1 * model.train.brake_max_force_N), model.p0]
+    return _GuidedYaw(keep=keep, ode=ode, full=full, compiled=Compiled(ode, check, extra=[full]))
+
+
 @dataclass
 class _Loop:
     """What CVODES needs for one control law around one model, built once and kept for
@@ -227,6 +300,8 @@ class _Loop:
     finish_fun: ca.Function  # the finish body's chainage
     finish_row: np.ndarray | None  # ... is finish_row @ x + finish_offset, where it is linear
     finish_offset: float
+    guided_yaw: _GuidedYaw | None = None  # where CVODES integrates the other states only
+    full_state: ca.Function | None = None  # ... the model's state from those (_GuidedYaw.full)
     integrators: dict[int, ca.Function] = field(default_factory=dict)
 
     def integrator(self, n: int, dt_s: float) -> ca.Function:
@@ -235,6 +310,15 @@ class _Loop:
             grid = dt_s * np.arange(1, n + 1)
             self.integrators[n] = ca.integrator("train", "cvodes", self.dae, 0.0, grid, self.opts)
         return self.integrators[n]
+
+    def integrate(self, integ: ca.Function, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The model's states on the output grid of ``integ`` (an integrator of
+        :attr:`dae`) from the model's state ``x``."""
+        if self.guided_yaw is None:
+            return _integrate(integ, x, p)
+        y = _integrate(integ, self.guided_yaw.integrated(x), p)
+        unused = [np.zeros(1), np.zeros(1), np.zeros(self.full_state.nnz_in(3))]  # voltage, brake, p
+        return call_along(self.full_state, [y], unused)[0]
 
     def finish_position(self, x: np.ndarray) -> np.ndarray:
         """The finish body's chainage at each column of ``x`` (a state, or states)."""
@@ -265,18 +349,41 @@ def per_model_cache(model: TrainModel, key: tuple | None, build: Callable[[], T]
 Law = tuple[ca.SX, ca.SX | None, ca.SX, ca.SX]
 
 
-def _build_loop(model: TrainModel, law: Law, ode_fn: ca.Function, settings: IntegratorSettings) -> _Loop:
-    """The :class:`_Loop` of ``law`` around ``ode_fn``."""
+def _build_loop(
+    model: TrainModel,
+    law: Law,
+    ode_fn: ca.Function,
+    settings: IntegratorSettings,
+    guided: tuple[_GuidedYaw, ca.Function, ca.Function] | None = None,
+) -> _Loop:
+    """The :class:`_Loop` of ``law`` around ``ode_fn``, or where ``guided`` is given
+    (:func:`_guided_yaw_functions`), around its right-hand side without the guided bodies'
+    yaw, which its state function gives."""
     voltage, brake, extra, t = law
     body, _ = finish_point(model)
     t0 = ca.SX.sym("t0")
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
-    sym = _symbol_type(model, ode_fn)
     control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
-    x_s, t_s, p_s = sym.sym("x", model.nx), sym.sym("t"), sym.sym("p", pall.numel())
-    volt_s, brake_s = control(x_s, t_s, p_s)
-    dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])}
+    guided_yaw, full_state = (None, None) if guided is None else (guided[0], guided[2])
+    if guided is None:
+        sym = _symbol_type(model, ode_fn)
+        x_s, t_s, p_s = sym.sym("x", model.nx), sym.sym("t"), sym.sym("p", pall.numel())
+        volt_s, brake_s = control(x_s, t_s, p_s)
+        ode = ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])
+    else:
+        ode_fn = guided[1]
+        sym = ca.SX if ode_fn is guided[0].ode else ca.MX
+        x_s, t_s, p_s = sym.sym("x", guided[0].keep.size), sym.sym("t"), sym.sym("p", pall.numel())
+        rows = [int(i) for i in guided[0].keep]
+        yaw_rows = ca.vertcat(*[model.x[i] for i in range(model.nx) if i not in set(rows)])
+        if ca.depends_on(ca.vertcat(voltage, brake), yaw_rows):
+            x_law = full_state(x_s, 0, 0, ca.DM.zeros(model.p.numel()))
+        else:  # a law of chainages and speeds (integrated rows): the guided yaw rows stay zero
+            x_law = ca.vertcat(*[x_s[rows.index(i)] if i in rows else sym(0) for i in range(model.nx)])
+        volt_s, brake_s = control(x_law, t_s, p_s)
+        ode = ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])
+    dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode}
     # A body's chainage is linear in the state (the reference body's plus lengths and
     # deflections, docs/model.md), so the finish check needs no CasADi call per sample.
     position = model.body_positions_expr(model.x)[body]
@@ -286,12 +393,14 @@ def _build_loop(model: TrainModel, law: Law, ode_fn: ca.Function, settings: Inte
         offset = float(ca.evalf(ca.substitute(position, model.x, ca.DM.zeros(model.nx))))
     return _Loop(
         dae=dae,
-        opts=_cvodes_options(model, settings),
+        opts=_cvodes_options(model, settings, guided_yaw=guided_yaw is None),
         control=control,
         along=ca.Function("u", [model.x, t, extra], [voltage, brake]),
         finish_fun=ca.Function("finish_pos", [model.x], [position]),
         finish_row=row,
         finish_offset=offset,
+        guided_yaw=guided_yaw,
+        full_state=full_state,
     )
 
 
@@ -335,10 +444,11 @@ def _run(
     _, finish = finish_point(model)
     n_full = max(1, round(settings.chunk_s / settings.dt_s))
     ode_fn = _ode_function(model, settings)
+    guided = _guided_yaw_functions(model, settings)
     loop = per_model_cache(
         model,
-        None if key is None else ("loop", key, settings, ode_fn),
-        lambda: _build_loop(model, law(), ode_fn, settings),
+        None if key is None else ("loop", key, settings, ode_fn, guided and guided[1]),
+        lambda: _build_loop(model, law(), ode_fn, settings, guided),
     )
     speed_row = model.slices()["v"].start + model.ref
 
@@ -365,11 +475,11 @@ def _run(
             )
         try:
             with interruptible():
-                xf = _integrate(integ, x, np.concatenate([p, extra_values, [t_start]]))
+                xf = loop.integrate(integ, x, np.concatenate([p, extra_values, [t_start]]))
         except RuntimeError:
             # A long chunk can fail where the controller switches (traction to brakes): the
             # same chunk in ten restarted pieces lets CVODES start afresh at each.
-            xf = _in_pieces(loop.dae, loop.opts, settings, n_chunk, x, p, extra_values, t_start)
+            xf = _in_pieces(loop, settings, n_chunk, x, p, extra_values, t_start)
         _check_physical(model, xf, t_start + grid)
         pos = loop.finish_position(xf)
         report_progress(min(float(pos[-1]), finish), finish, "simulation", "m of route")
@@ -496,16 +606,35 @@ def _ode_function(model: TrainModel, settings: IntegratorSettings) -> ca.Functio
     """The right-hand side CVODES gets: compiled (on every route, by default), or
     :attr:`TrainModel.ode_for_cvodes` (which is :attr:`TrainModel.ode_with_brake` itself on
     a route without tables) while the library is not built yet or cannot be."""
+    return _compiled_or_not(model.ode_for_cvodes_compiled, model.ode_for_cvodes, settings)
+
+
+def _guided_yaw_functions(
+    model: TrainModel, settings: IntegratorSettings
+) -> tuple[_GuidedYaw, ca.Function, ca.Function] | None:
+    """:func:`_guided_yaw` of the model (built once per model), with its right-hand side
+    and state function compiled or interpreted as :func:`_compiled_or_not` decides."""
+    guided = per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model))
+    if guided is None:
+        return None
+    ode = _compiled_or_not(guided.compiled, guided.ode, settings)
+    full = guided.compiled.extra(guided.full.name()) if ode is not guided.ode else None
+    return guided, ode, full or guided.full
+
+
+def _compiled_or_not(compiled: Compiled, interpreted: ca.Function, settings: IntegratorSettings) -> ca.Function:
+    """The compiled function of ``compiled`` or ``interpreted``, as
+    :attr:`IntegratorSettings.compile` and ``$RAIL_OCP_COMPILE`` say."""
     mode = os.environ.get("RAIL_OCP_COMPILE", "background")
     if mode not in ("background", "wait", "off"):
         raise SettingsError(f"RAIL_OCP_COMPILE must be 'background', 'wait' or 'off', got {mode!r}")
     if settings.compile is None:
         if mode == "off":
-            return model.ode_for_cvodes
-        return model.ode_for_cvodes_compiled.get(background=mode == "background") or model.ode_for_cvodes
+            return interpreted
+        return compiled.get(background=mode == "background") or interpreted
     if not settings.compile:
-        return model.ode_for_cvodes
-    fast = model.ode_for_cvodes_compiled.get()
+        return interpreted
+    fast = compiled.get()
     if fast is None:
         raise SimulationError(
             "compile=True, but the model could not be compiled (no C compiler, or it failed: "
@@ -523,17 +652,18 @@ def _symbol_type(model: TrainModel, ode_fn: ca.Function) -> type:
 
 
 def _in_pieces(
-    dae: dict, opts: dict, settings: IntegratorSettings, n_chunk: int, x: np.ndarray,
+    loop: _Loop, settings: IntegratorSettings, n_chunk: int, x: np.ndarray,
     p: np.ndarray, extra_values: np.ndarray, t_start: float, pieces: int = 10,
 ) -> np.ndarray:  # fmt: skip
     """One chunk integrated as ``pieces`` restarted sub-chunks (same output grid)."""
     n_sub = max(1, n_chunk // pieces)
-    sub = ca.integrator("train_piece", "cvodes", dae, 0.0, settings.dt_s * np.arange(1, n_sub + 1), opts)
+    grid = settings.dt_s * np.arange(1, n_sub + 1)
+    sub = ca.integrator("train_piece", "cvodes", loop.dae, 0.0, grid, loop.opts)
     blocks, xk, t_k = [], x, t_start
     for _ in range(int(np.ceil(n_chunk / n_sub))):
         try:
             with interruptible():
-                xb = _integrate(sub, xk, np.concatenate([p, extra_values, [t_k]]))
+                xb = loop.integrate(sub, xk, np.concatenate([p, extra_values, [t_k]]))
         except RuntimeError as exc:
             lines = str(exc).splitlines()
             detail = next((ln for ln in lines if "CV_" in ln or "At t" in ln), lines[-1])
