@@ -241,6 +241,14 @@ def test_a_background_build_compiles_the_extra_functions_too(tmp_path, monkeypat
 
 
 # ---------------------------------------------------------- the guided bodies' yaw
+def _heading_slope_error(geometry) -> float:
+    """Largest difference of the heading's derivative (by AD) from the smoothed curvature."""
+    s = ca.SX.sym("s")
+    slope = ca.Function("dh", [s], [ca.jacobian(geometry.heading_expr(s), s) - geometry.curvature_expr(s)])
+    chainage = np.linspace(-1.0, 30.0, 31001)
+    return float(np.abs(np.array(slope.map(chainage.size)(chainage))).max())
+
+
 def test_the_smoothed_heading_is_the_integral_of_the_smoothed_curvature(model):
     from rail_ocp.model.geometry import smoothramp, smoothramp_integral
     from rail_ocp.model.train_model import TrainModel
@@ -256,9 +264,7 @@ def test_the_smoothed_heading_is_the_integral_of_the_smoothed_curvature(model):
     assert float(after(-w / 2)) == 0.0
     # the test route: the heading's derivative is the curvature, and the quarter circle turns pi/2
     geometry = model.geometry
-    d_heading = ca.Function("dh", [s], [ca.jacobian(geometry.heading_expr(s), s) - geometry.curvature_expr(s)])
-    chainage = np.linspace(-1.0, 30.0, 31001)
-    assert np.abs(np.array(d_heading.map(chainage.size)(chainage))).max() < 1e-12
+    assert _heading_slope_error(geometry) < 1e-12
     heading = ca.Function("h", [s], [geometry.heading_expr(s)])
     assert float(heading(30.0)) - float(heading(0.0)) == pytest.approx(0.5 * np.pi, rel=1e-14)
     # and a route with clothoids (kinks of the curvature): in 1 m to 1/2 m^-1, 1 m of arc, out
@@ -267,8 +273,7 @@ def test_the_smoothed_heading_is_the_integral_of_the_smoothed_curvature(model):
     curves = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.5), (6.0, 0.5, 0.5), (7.0, 0.5, 0.0), (8.0, 0.0, 0.0))
     clothoids = TrainModel(model.train, replace(model.route, curvatures=curves)).geometry
     assert any(dslope != 0.0 for _, _, dslope in clothoids._curvature_breaks)
-    d_heading = ca.Function("dh", [s], [ca.jacobian(clothoids.heading_expr(s), s) - clothoids.curvature_expr(s)])
-    assert np.abs(np.array(d_heading.map(chainage.size)(chainage))).max() < 1e-12
+    assert _heading_slope_error(clothoids) < 1e-12
     h = ca.Function("h", [s], [clothoids.heading_expr(s)])
     beyond = np.array([9.0, 20.0])  # past the last kink: the exact heading, 0.25 + 0.5 + 0.25 rad
     np.testing.assert_allclose(np.array(h.map(2)(beyond)).ravel(), clothoids.heading_at(beyond), atol=1e-12)

@@ -622,7 +622,9 @@ def _guided_yaw_functions(
     return guided, ode, full or guided.full
 
 
-def _compiled_or_not(compiled: Compiled, interpreted: ca.Function, settings: IntegratorSettings) -> ca.Function:
+def _compiled_or_not(
+    compiled: Compiled, interpreted: ca.Function, settings: IntegratorSettings
+) -> ca.Function:
     """The compiled function of ``compiled`` or ``interpreted``, as
     :attr:`IntegratorSettings.compile` and ``$RAIL_OCP_COMPILE`` say."""
     mode = os.environ.get("RAIL_OCP_COMPILE", "background")
