@@ -375,13 +375,18 @@ def _build_loop(
         ode_fn = guided[1]
         sym = ca.SX if ode_fn is guided[0].ode else ca.MX
         x_s, t_s, p_s = sym.sym("x", guided[0].keep.size), sym.sym("t"), sym.sym("p", pall.numel())
+        # the law as a function of the integrated rows: one SX call in the DAE's graph
         rows = [int(i) for i in guided[0].keep]
+        y = ca.SX.sym("y", len(rows))
+        x_law = ca.SX(model.nx, 1)
+        for k, i in enumerate(rows):
+            x_law[i] = y[k]
         yaw_rows = ca.vertcat(*[model.x[i] for i in range(model.nx) if i not in set(rows)])
-        if ca.depends_on(ca.vertcat(voltage, brake), yaw_rows):
-            x_law = full_state(x_s, 0, 0, ca.DM.zeros(model.p.numel()))
-        else:  # a law of chainages and speeds (integrated rows): the guided yaw rows stay zero
-            x_law = ca.vertcat(*[x_s[rows.index(i)] if i in rows else sym(0) for i in range(model.nx)])
-        volt_s, brake_s = control(x_law, t_s, p_s)
+        if ca.depends_on(ca.vertcat(voltage, brake), yaw_rows):  # else they can stay zero
+            x_law = guided[0].full(y, 0, 0, ca.DM.zeros(model.p.numel()))
+        law_y = ca.substitute([voltage, brake], [model.x, t], [ca.densify(x_law), t + t0])
+        control_y = ca.Function("control_y", [y, t, pall], law_y)
+        volt_s, brake_s = control_y(x_s, t_s, p_s)
         ode = ode_fn(x_s, volt_s, brake_s, p_s[: model.p.numel()])
     dae = {"x": x_s, "p": p_s, "t": t_s, "ode": ode}
     # A body's chainage is linear in the state (the reference body's plus lengths and
