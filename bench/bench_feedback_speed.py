@@ -10,10 +10,12 @@ What is measured
 The paper's feedback IS (``simulate_feedback(TrainModel(load_train("br232_gondola"),
 load_route("test")))``, K = 500, default settings: CVODES on the compiled model, loaded
 from the cache) against ``scipy.integrate.solve_ivp`` with LSODA, BDF and Radau on the
-same closed loop: the same CasADi right-hand side (the function CVODES gets, with the
-control law of Eq. (17) around it) and its Jacobian, called on NumPy arrays
+same closed loop: the DAE CVODES gets (``integrate._build_loop``: the compiled right-hand
+side without the guided bodies' yaw rows, which follow in closed form, and the control law
+of Eq. (17) around it) and its Jacobian, called on NumPy arrays
 (:func:`rail_ocp.model.numeric.call`, no ``DM`` conversions), the same tolerances, the same
-step cap, the same 0.01 s output grid and a terminal event at the finish. The model is
+step cap (none, with the guided yaw in closed form), the same 0.01 s output grid and a
+terminal event at the finish. The model is
 built once; the runs alternate round by round in one process, so that every method sees
 the same machine load (the machine is shared: quote the ratios, not the seconds); the
 load average is recorded before and after.
@@ -75,7 +77,9 @@ HERE = Path(__file__).resolve().parent
 
 
 class ScipyLoop:
-    """The closed loop of ``simulate_feedback`` as ``f(t, x)`` and its Jacobian for solve_ivp."""
+    """The closed loop of ``simulate_feedback`` as ``f(t, x)`` and its Jacobian for solve_ivp:
+    the DAE CVODES gets (``integrate._build_loop``: the guided bodies' yaw in closed form
+    where the model allows it, the same states, the same step cap or none)."""
 
     def __init__(self, model: TrainModel) -> None:
         self.model = model
@@ -89,37 +93,42 @@ class ScipyLoop:
         )
         t, gain = ca.SX.sym("t"), ca.SX.sym("K")
         voltage, brake = integrate.feedback_control(model, reference, fb, t, gain)
-        brake = ca.SX(0) if brake is None else brake
-        self.control = ca.Function("control", [model.x, t, gain], [voltage, brake])
         ode_fn = integrate._ode_function(model, self.settings)  # the function CVODES gets
-        sym = integrate._symbol_type(model, ode_fn)
-        x_s, t_s = sym.sym("x", model.nx), sym.sym("t")
-        v_s, b_s = self.control(x_s, t_s, GAIN_V_PER_MPS)
-        rhs = ode_fn(x_s, v_s, b_s, model.p0)
-        self.rhs = ca.Function("rhs", [t_s, x_s], [rhs])
-        self.jac = ca.Function("rhs_jacobian", [t_s, x_s], [ca.jacobian(rhs, x_s)])
-        self.compiled = ode_fn is not model.ode_for_cvodes
-        body, self.finish_m = integrate.finish_point(model)
-        self.finish_pos = ca.Function("finish_pos", [model.x], [model.body_positions_expr(model.x)[body]])
-        self.max_step_s = integrate._cvodes_options(model, self.settings).get("max_step_size", np.inf)
+        guided = integrate._guided_yaw_functions(model, self.settings)
+        self.loop = integrate._build_loop(model, (voltage, brake, gain, t), ode_fn, self.settings, guided)
+        dae = self.loop.dae
+        self.rhs = ca.Function("rhs", [dae["t"], dae["x"], dae["p"]], [dae["ode"]])
+        self.jac = ca.Function(
+            "rhs_jacobian", [dae["t"], dae["x"], dae["p"]], [ca.jacobian(dae["ode"], dae["x"])]
+        )
+        self.pvec = np.concatenate([model.p0, [GAIN_V_PER_MPS], [0.0]])  # p, the gain, t0
+        self.compiled = (ode_fn if guided is None else guided[1]).class_name() == "External"
+        self.guided = None if guided is None else guided[0]
+        _, self.finish_m = integrate.finish_point(model)
+        row = self.loop.finish_row
+        self.finish_row = row if self.guided is None else row[self.guided.keep]
+        self.finish_offset = self.loop.finish_offset
+        self.max_step_s = self.loop.opts.get("max_step_size", np.inf)
 
     def solve(self, method: str) -> tuple[np.ndarray, np.ndarray, float]:
-        """Times, states and finish time with one of solve_ivp's methods."""
-        rhs, jac, fpos, finish = self.rhs, self.jac, self.finish_pos, self.finish_m
+        """Times, the model's states and finish time with one of solve_ivp's methods."""
+        rhs, jac, pvec, finish = self.rhs, self.jac, self.pvec, self.finish_m
+        row, offset = self.finish_row, self.finish_offset
 
-        def event(t: float, x: np.ndarray) -> float:
-            return float(call(fpos, [x])[0][0, 0]) - finish
+        def event(t: float, y: np.ndarray) -> float:
+            return float(row @ y) + offset - finish
 
         event.terminal = True
         s = self.settings
         t_eval = s.dt_s * np.arange(0, round(s.t_max_s / s.dt_s) + 1)
+        x0 = self.model.initial_state()
         res = solve_ivp(
-            lambda t, x: call(rhs, [np.array([t]), x])[0].ravel(),
+            lambda t, y: call(rhs, [np.array([t]), y, pvec])[0].ravel(),
             (0.0, s.t_max_s),
-            self.model.initial_state(),
+            x0 if self.guided is None else self.guided.integrated(x0),
             method=method,
             t_eval=t_eval,
-            jac=lambda t, x: call(jac, [np.array([t]), x])[0],
+            jac=lambda t, y: call(jac, [np.array([t]), y, pvec])[0],
             events=event,
             rtol=s.rtol,
             atol=s.atol,
@@ -127,10 +136,14 @@ class ScipyLoop:
         )
         if res.status != 1:
             raise RuntimeError(f"solve_ivp {method} did not reach the finish: {res.message}")
-        return res.t, res.y, float(res.t_events[0][0])
+        states = res.y
+        if self.guided is not None:
+            unused = [np.zeros(1), np.zeros(1), np.zeros(self.model.p.numel())]
+            states = call_along(self.loop.full_state, [res.y], unused)[0]
+        return res.t, states, float(res.t_events[0][0])
 
     def solution(self, t: np.ndarray, x: np.ndarray, t_fin: float) -> Solution:
-        u, b = call_along(self.control, [x, t], [np.array([GAIN_V_PER_MPS])])
+        u, b = call_along(self.loop.along, [x, t], [np.array([GAIN_V_PER_MPS])])
         return Solution(self.model, "feedback", t, x, u, self.model.p0, None, t_fin, {}, brake_N=b)
 
 
@@ -181,7 +194,7 @@ def tolerance_table(model: TrainModel, runs: int) -> list[dict]:
     journey time)."""
     tight = simulate_feedback(model, settings=IntegratorSettings(rtol=1e-10, atol=1e-13))
     yaw = model.slices().get("psi")
-    choices = {rtol: IntegratorSettings(rtol=rtol) for rtol in (1e-7, 1e-6, 1e-5)}
+    choices = {rtol: IntegratorSettings(rtol=rtol) for rtol in (1e-7, 1e-6, 2e-6, 1e-5)}
     times: dict[float, list[float]] = {rtol: [] for rtol in choices}
     sols = {}
     for _ in range(runs):  # alternating, as the methods in main()

@@ -300,12 +300,13 @@ def test_the_guided_bodies_yaw_in_closed_form_is_the_integrated_model(model, mon
 
 def test_without_the_guided_yaw_rows_the_step_needs_no_cap_and_cvodes_takes_fewer(model, monkeypatch):
     # the rows driven by a pulse at each curvature transition are gone, and with them the
-    # step cap that kept CVODES from stepping over one: 5,315 steps before, 4,260 now
+    # step cap that kept CVODES from stepping over one (w / (2 v_max) = 0.042 s); what is
+    # left is half the time over the shortest stretch, the quarter circle (1.45 m)
     steps = _counting_steps(monkeypatch)
     _fresh(model)
     closed = sum(steps)
     loop = next(v for k, v in integrate._CACHE[model].items() if k[0] == "loop")
-    assert "max_step_size" not in loop.opts
+    assert loop.opts["max_step_size"] == pytest.approx(0.5 * np.pi * 0.92154 / (2 * 1.2 * 0.5))
     steps.clear()
     monkeypatch.setattr(integrate, "_guided_yaw", lambda m: None)
     _fresh(model)

@@ -168,14 +168,15 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
 
 
 def _cvodes_options(
-    model: TrainModel, settings: IntegratorSettings, guided_yaw: bool = True
+    model: TrainModel, settings: IntegratorSettings, guided_yaw_integrated: bool = True
 ) -> dict[str, float | str]:
-    """CVODES options. Where the guided bodies' yaw is integrated (``guided_yaw``), the step
+    """CVODES options. Where the guided bodies' yaw is integrated (``guided_yaw_integrated``), the step
     is capped so that no curve transition is stepped over: their yaw is driven only while
     a body crosses the smoothed curvature step (width w), which takes w / v seconds; without
     a cap, and with nothing longitudinal happening there, CVODES can jump across it and
     miss the curve entirely. With their yaw in closed form (:class:`_GuidedYaw`) nothing is
-    a pulse: the unguided bodies follow a heading that changes for good in a curve."""
+    a pulse: the unguided bodies follow a heading that changes for good in a curve, and
+    the cap is only that no stretch between two breakpoints is stepped over whole."""
     opts: dict[str, float | str] = {
         "abstol": settings.atol,
         "reltol": settings.rtol,
@@ -188,11 +189,19 @@ def _cvodes_options(
         # deflection, 10 wagons on TTOBench's 00_var_speed_limit_100 held 33.4 m/s for
         # 10 s under full brake, 5.7 m/s over a lower limit).
         opts["max_step_size"] = min(settings.dt_s, 1.0)
-    if guided_yaw and model.options.yaw and any(k0 or k1 for _, k0, k1 in model.route.curvatures):
-        v_max = 1.2 * max(v for _, v in model.route.speed_limits_mps)
-        opts["max_step_size"] = min(
-            opts.get("max_step_size", np.inf), model.route.smoothing_length_m / (2.0 * v_max)
-        )
+    v_max = 1.2 * max(v for _, v in model.route.speed_limits_mps)
+    if not guided_yaw_integrated:
+        # no step longer than half the time the train takes over the shortest stretch
+        # between two breakpoints of the profiles, so that none is stepped over whole
+        # (scipy's BDF without a cap stepped into the test route's gradient changes and
+        # missed a steady speed by 1 mm/s; CVODES did not, and this costs it nothing there)
+        route = model.route
+        marks = {0.0, route.length_m, *(b for b, _ in route.gradients), *(b for b, _, _ in route.curvatures)}
+        cap = float(np.diff(sorted(marks)).min(initial=route.length_m)) / (2.0 * v_max)
+        opts["max_step_size"] = min(opts.get("max_step_size", np.inf), cap)
+    elif model.options.yaw and any(k0 or k1 for _, k0, k1 in model.route.curvatures):
+        cap = model.route.smoothing_length_m / (2.0 * v_max)
+        opts["max_step_size"] = min(opts.get("max_step_size", np.inf), cap)
     return opts
 
 
@@ -398,7 +407,7 @@ def _build_loop(
         offset = float(ca.evalf(ca.substitute(position, model.x, ca.DM.zeros(model.nx))))
     return _Loop(
         dae=dae,
-        opts=_cvodes_options(model, settings, guided_yaw=guided_yaw is None),
+        opts=_cvodes_options(model, settings, guided_yaw_integrated=guided_yaw is None),
         control=control,
         along=ca.Function("u", [model.x, t, extra], [voltage, brake]),
         finish_fun=ca.Function("finish_pos", [model.x], [position]),
