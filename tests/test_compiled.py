@@ -216,7 +216,9 @@ def test_railocp_run_survives_a_truncated_library(cache, tmp_path):
     cli = [sys.executable, "-m", "rail_ocp.cli", "feedback", "--compile", "--out"]
     first = subprocess.run([*cli, str(tmp_path / "a")], capture_output=True, text=True, env=env, timeout=300)
     assert first.returncode == 0, first.stderr
-    (library,) = cache.glob("*.so")
+    # the model's library, and the one of its right-hand side with the guided yaw in closed form
+    assert len(list(cache.glob("*.so"))) == 2
+    (library,) = cache.glob("ode_with_brake_*.so")
     with open(library, "r+b") as fh:
         fh.truncate(library.stat().st_size // 2)
     run = subprocess.run([*cli, str(tmp_path / "b")], capture_output=True, text=True, env=env, timeout=300)

@@ -79,10 +79,14 @@ class IntegratorSettings:
         1e-5 on full-scale lines. On the test route (feedback IS, K = 500,
         ``bench/bench_feedback_speed.py``) the sections' steady speeds and voltages are
         within 1.31e-7 m/s and 6.53e-5 V of the closed forms at every ``rtol`` from 1e-10
-        to 1e-5 (the rest of the transient, not the integrator); 1e-6 takes 5,315 steps
-        instead of 6,720 for 1e-7, and keeps the yaw within 1.9e-4 rad of a run at
-        ``rtol`` 1e-10 (1e-5: 2.4e-3 rad, and the train no longer turns a quarter circle
-        to 1e-3 rad), the speed within 1e-7 m/s and the voltage within 5e-5 V. ``atol`` must resolve spring deflections: ``None`` takes
+        to 1e-5 (the rest of the transient, not the integrator). With the guided bodies'
+        yaw in closed form (forward and feedback runs on routes without tables), 1e-6
+        takes 4,241 steps and keeps the speed within 4.8e-8 m/s, the voltage within
+        2.4e-5 V and the yaw within 1.3e-6 rad of a run at ``rtol`` 1e-10 (2e-6: 3,990
+        steps, 1.1e-7 m/s, 5.3e-5 V; 1e-5: 2,740 steps, 7.3e-7 m/s, 3.7e-4 V). Where the
+        guided yaw is integrated (the voltage histories of a round trip), 1e-6 keeps the
+        yaw within 1.9e-4 rad, and 1e-5 no longer turns the train through a quarter
+        circle to 1e-3 rad. ``atol`` must resolve spring deflections: ``None`` takes
         a fraction of the deflection of the softest link under 1 % of the train's weight,
         1e-6 of it on the G-scale test route (2e-10 m) and 1e-4 on full-scale lines (5e-6 m
         for a freight train of 40 wagons, a coupler force of about 35 N). On
