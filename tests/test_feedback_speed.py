@@ -315,7 +315,12 @@ def test_without_the_guided_yaw_rows_the_step_needs_no_cap_and_cvodes_takes_fewe
     assert closed < 0.85 * sum(steps)
 
 
-def test_no_closed_form_without_yaw_states(train, route):
+def test_no_closed_form_without_yaw_states_on_a_straight_or_on_a_full_scale_line(train, route):
+    from dataclasses import replace
+
     from rail_ocp.model.train_model import ModelOptions, TrainModel
 
+    assert integrate._guided_yaw(TrainModel(train, route)) is not None
     assert integrate._guided_yaw(TrainModel(train, route, ModelOptions(yaw=False))) is None
+    assert integrate._guided_yaw(TrainModel(train, replace(route, curvatures=((0.0, 0.0, 0.0),)))) is None
+    assert integrate._guided_yaw(TrainModel(train, replace(route, length_m=1000.0))) is None

@@ -80,7 +80,7 @@ class IntegratorSettings:
         ``bench/bench_feedback_speed.py``) the sections' steady speeds and voltages are
         within 1.31e-7 m/s and 6.53e-5 V of the closed forms at every ``rtol`` from 1e-10
         to 1e-5 (the rest of the transient, not the integrator). With the guided bodies'
-        yaw in closed form (forward and feedback runs on routes without tables), 1e-6
+        yaw in closed form (forward and feedback runs on G-scale routes with curves), 1e-6
         takes 4,241 steps and keeps the speed within 4.8e-8 m/s, the voltage within
         2.4e-5 V and the yaw within 1.3e-6 rad of a run at ``rtol`` 1e-10 (2e-6: 3,990
         steps, 1.1e-7 m/s, 5.3e-5 V; 1e-5: 2,740 steps, 7.3e-7 m/s, 3.7e-4 V). Where the
@@ -257,10 +257,14 @@ class _GuidedYaw:
 
 def _guided_yaw(model: TrainModel) -> _GuidedYaw | None:
     """The closed form of :class:`_GuidedYaw` for runs from ``model.initial_state()``, or
-    ``None``: no yaw states, no guided body, a route read through tables (no heading
-    expression), or a start whose guided yaw rates are not ``kappa(s_j) v_j`` (never at
-    rest)."""
-    if not model.options.yaw or model.ode_for_cvodes is not model.ode_with_brake:
+    ``None``: no yaw states, no guided body, a full-scale line or a straight route (where
+    it is not measured: on TTOBench's straight 00_reference with the class 232 and its
+    wagons, building and compiling it took minutes), a route read through tables (no
+    heading expression), or a start whose guided yaw rates are not ``kappa(s_j) v_j``
+    (never at rest)."""
+    if not model.options.yaw or model.ode_for_cvodes is not model.ode_with_brake or full_scale(model):
+        return None
+    if not any(k0 or k1 for _, k0, k1 in model.route.curvatures):
         return None
     guided = [j for j, b in enumerate(model.train.bodies) if b.guided]
     if not guided:
