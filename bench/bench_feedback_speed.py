@@ -83,7 +83,7 @@ class ScipyLoop:
 
     def __init__(self, model: TrainModel) -> None:
         self.model = model
-        self.settings = resolved(IntegratorSettings(), model)
+        self.settings = resolved(IntegratorSettings(), model, integrate.closed_form_yaw(model))
         fb = FeedbackSettings(gain_V_per_mps=GAIN_V_PER_MPS)
         reference = Reference(
             fb.reference,
@@ -194,7 +194,7 @@ def tolerance_table(model: TrainModel, runs: int) -> list[dict]:
     journey time)."""
     tight = simulate_feedback(model, settings=IntegratorSettings(rtol=1e-10, atol=1e-13))
     yaw = model.slices().get("psi")
-    choices = {rtol: IntegratorSettings(rtol=rtol) for rtol in (1e-7, 1e-6, 2e-6, 1e-5)}
+    choices = {rtol: IntegratorSettings(rtol=rtol) for rtol in (1e-7, 1e-6, 2e-6, 5e-6, 1e-5)}
     times: dict[float, list[float]] = {rtol: [] for rtol in choices}
     sols = {}
     for _ in range(runs):  # alternating, as the methods in main()
@@ -328,7 +328,7 @@ def main() -> None:
             "samples": int(sol.time_s.size),
             **steady_errors(sol),
         }
-    settings = resolved(IntegratorSettings(), model)
+    settings = resolved(IntegratorSettings(), model, integrate.closed_form_yaw(model))
     result = {
         "benchmark": "feedback IS on the test route (K = 500) against scipy solve_ivp on the same CasADi model",
         "runs": args.runs,

@@ -280,7 +280,16 @@ def test_the_smoothed_heading_is_the_integral_of_the_smoothed_curvature(model):
     assert clothoids.heading_at(beyond)[0] == pytest.approx(1.0, rel=1e-12)
 
 
-def test_the_guided_bodies_yaw_in_closed_form_is_the_integrated_model(model, monkeypatch):
+@pytest.fixture
+def uncached(model):
+    """The model with its cache of loops (and of the guided yaw's closed form) dropped
+    after the test: a test that patches ``_guided_yaw`` leaves none behind."""
+    yield model
+    integrate._CACHE.pop(model, None)
+
+
+def test_the_guided_bodies_yaw_in_closed_form_is_the_integrated_model(uncached, monkeypatch):
+    model = uncached
     # CVODES integrates the model without the guided bodies' yaw rows, which follow from
     # their chainage and speed (Eq. 10 as completed); the run must be the integration of
     # all 42 states, compared at tight tolerances where both are exact to ~1e-8
@@ -298,7 +307,8 @@ def test_the_guided_bodies_yaw_in_closed_form_is_the_integrated_model(model, mon
     assert np.ptp(whole.states[yaw]) > 1.5  # the train does turn its quarter circle
 
 
-def test_without_the_guided_yaw_rows_the_step_needs_no_cap_and_cvodes_takes_fewer(model, monkeypatch):
+def test_without_the_guided_yaw_rows_the_step_needs_no_cap_and_cvodes_takes_fewer(uncached, monkeypatch):
+    model = uncached
     # the rows driven by a pulse at each curvature transition are gone, and with them the
     # step cap that kept CVODES from stepping over one (w / (2 v_max) = 0.042 s); what is
     # left is half the time over the shortest stretch, the quarter circle (1.45 m)
@@ -324,3 +334,19 @@ def test_no_closed_form_without_yaw_states_on_a_straight_or_on_a_full_scale_line
     assert integrate._guided_yaw(TrainModel(train, route, ModelOptions(yaw=False))) is None
     assert integrate._guided_yaw(TrainModel(train, replace(route, curvatures=((0.0, 0.0, 0.0),)))) is None
     assert integrate._guided_yaw(TrainModel(train, replace(route, length_m=1000.0))) is None
+
+
+def test_the_default_tolerance_with_the_yaw_in_closed_form_is_close_to_a_tight_run(model):
+    # rtol 1e-5 where the guided yaw is in closed form (1e-6 bought only the integrated
+    # yaw): measured 7.3e-7 m/s, 3.7e-4 V, 1.2e-5 rad and 3e-7 s from a run at 1e-10; a
+    # tenfold looser rtol (1e-4) misses three of them
+    integrate._CACHE.pop(model, None)
+    assert integrate.closed_form_yaw(model)
+    default = _fresh(model)
+    tight = _fresh(model, settings=IntegratorSettings(rtol=1e-10, atol=1e-13))
+    n = min(default.time_s.size, tight.time_s.size)
+    yaw = model.slices()["psi"]
+    assert np.abs(default.speed_mps[:n] - tight.speed_mps[:n]).max() < 3e-6
+    assert np.abs(default.voltage_V[:n] - tight.voltage_V[:n]).max() < 1.5e-3
+    assert np.abs(default.states[yaw, :n] - tight.states[yaw, :n]).max() < 5e-5
+    assert default.journey_time_s == pytest.approx(tight.journey_time_s, abs=2e-6)

@@ -35,6 +35,7 @@ __all__ = [
     "FeedbackSettings",
     "IntegratorSettings",
     "SimulationError",
+    "closed_form_yaw",
     "per_model_cache",
     "simulate_feedback",
     "simulate_forward",
@@ -75,18 +76,19 @@ class IntegratorSettings:
         The integration runs in chunks of this length, so it can stop at the finish;
         ``None`` takes 2000 output intervals, at least 20 s.
     rtol, atol
-        CVODES tolerances. ``rtol``: ``None`` takes 1e-6 on routes shorter than 1 km and
-        1e-5 on full-scale lines. On the test route (feedback IS, K = 500,
-        ``bench/bench_feedback_speed.py``) the sections' steady speeds and voltages are
-        within 1.31e-7 m/s and 6.53e-5 V of the closed forms at every ``rtol`` from 1e-10
-        to 1e-5 (the rest of the transient, not the integrator). With the guided bodies'
-        yaw in closed form (forward and feedback runs on G-scale routes with curves), 1e-6
-        takes 4,241 steps and keeps the speed within 4.8e-8 m/s, the voltage within
-        2.4e-5 V and the yaw within 1.3e-6 rad of a run at ``rtol`` 1e-10 (2e-6: 3,990
-        steps, 1.1e-7 m/s, 5.3e-5 V; 1e-5: 2,740 steps, 7.3e-7 m/s, 3.7e-4 V). Where the
-        guided yaw is integrated (the voltage histories of a round trip), 1e-6 keeps the
-        yaw within 1.9e-4 rad, and 1e-5 no longer turns the train through a quarter
-        circle to 1e-3 rad. ``atol`` must resolve spring deflections: ``None`` takes
+        CVODES tolerances. ``rtol``: ``None`` takes 1e-5 on full-scale lines and on
+        G-scale routes where the guided bodies' yaw is in closed form (forward and feedback
+        runs on routes with curves, :func:`closed_form_yaw`), else 1e-6. The yaw is what a
+        tighter ``rtol`` buys on the test route (feedback IS, K = 500,
+        ``bench/bench_feedback_speed.py``): the sections' steady speeds and voltages are
+        within 1.31e-7 m/s and 6.54e-5 V of the closed forms at every ``rtol`` from 1e-10
+        to 1e-5 (the rest of the transient, not the integrator). With the guided yaw in
+        closed form, 1e-5 takes 2,742 steps and keeps the speed within 7.3e-7 m/s, the
+        voltage within 3.7e-4 V, the yaw within 1.2e-5 rad and the journey time within
+        3e-7 s of a run at ``rtol`` 1e-10 (1e-6: 4,241 steps, 4.8e-8 m/s, 2.4e-5 V,
+        1.3e-6 rad). Where the guided yaw is integrated (the voltage histories of a round
+        trip), 1e-6 keeps the yaw within 1.9e-4 rad, and 1e-5 no longer turns the train
+        through a quarter circle to 1e-3 rad. ``atol`` must resolve spring deflections: ``None`` takes
         a fraction of the deflection of the softest link under 1 % of the train's weight,
         1e-6 of it on the G-scale test route (2e-10 m) and 1e-4 on full-scale lines (5e-6 m
         for a freight train of 40 wagons, a coupler force of about 35 N). On
@@ -157,8 +159,12 @@ def softest_link_deflection_m(model: TrainModel) -> float | None:
     return min((weight / link.k_N_per_m for link in train.links), default=None)
 
 
-def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSettings:
-    """The settings with every ``None`` replaced by its value for this model."""
+def resolved(
+    settings: IntegratorSettings, model: TrainModel, closed_form_yaw: bool = False
+) -> IntegratorSettings:
+    """The settings with every ``None`` replaced by its value for this model; with
+    ``closed_form_yaw``, for a run that has the guided bodies' yaw in closed form
+    (:func:`closed_form_yaw`), which takes the looser default ``rtol``."""
     full = full_scale(model)
     dt = settings.dt_s if settings.dt_s is not None else (1.0 if full else 0.01)
     chunk = settings.chunk_s if settings.chunk_s is not None else max(20.0, 2000 * dt)
@@ -166,7 +172,7 @@ def resolved(settings: IntegratorSettings, model: TrainModel) -> IntegratorSetti
     if atol is None:
         deflection = softest_link_deflection_m(model)
         atol = (1e-4 if full else 1e-6) * deflection if deflection is not None else 1e-9
-    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full else 1e-6)
+    rtol = settings.rtol if settings.rtol is not None else (1e-5 if full or closed_form_yaw else 1e-6)
     method = settings.method if settings.method is not None else ("adams" if full else "bdf")
     return replace(settings, dt_s=dt, chunk_s=chunk, atol=atol, rtol=rtol, method=method)
 
@@ -330,20 +336,34 @@ class _Loop:
 
     def integrate(self, integ: ca.Function, x: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The model's states on the output grid of ``integ`` (an integrator of
-        :attr:`dae`) from the model's state ``x``."""
+        :attr:`dae`) from the model's state ``x``, with the guided bodies' yaw rows left
+        at zero where they follow in closed form: :meth:`complete` fills them in. A run
+        needs them only at the samples it keeps (a chunk runs past the finish), and they
+        cost 1 us a sample compiled, a quarter of the feedback IS on the test route if
+        filled in chunk by chunk; nothing the run checks on the way reads them."""
         if self.guided_yaw is None:
             return _integrate(integ, x, p)
-        y = _integrate(integ, self.guided_yaw.integrated(x), p)
+        keep = self.guided_yaw.keep
+        y = _integrate(integ, x[keep], p)
+        out = np.zeros((x.size, y.shape[1]))
+        out[keep] = y
+        return out
+
+    def complete(self, x: np.ndarray) -> np.ndarray:
+        """States from :meth:`integrate` (columns) with the guided bodies' yaw filled in."""
+        if self.guided_yaw is None:
+            return x
         unused = [np.zeros(1), np.zeros(1), np.zeros(self.full_state.nnz_in(3))]  # voltage, brake, p
-        return call_along(self.full_state, [y], unused)[0]
+        return call_along(self.full_state, [x[self.guided_yaw.keep]], unused)[0]
 
     def finish_position(self, x: np.ndarray) -> np.ndarray:
-        """The finish body's chainage at each column of ``x`` (a state, or states)."""
+        """The finish body's chainage at each column of ``x`` (a state, or states, from
+        :meth:`integrate`)."""
         if self.finish_row is not None:
             return self.finish_row @ x + self.finish_offset
         if x.ndim == 1:
-            return call(self.finish_fun, [x])[0][0, 0]
-        return call_along(self.finish_fun, [x])[0]
+            return call(self.finish_fun, [self.complete(x.reshape(-1, 1))[:, 0]])[0][0, 0]
+        return call_along(self.finish_fun, [self.complete(x)])[0]
 
 
 # The objects a run builds from its model and settings only, by model (weakly: they go
@@ -519,7 +539,7 @@ def _run(
         ts.append(t_start + grid)
         if t_start > 1.0 and np.all(np.abs(xf[model.slices()["v"], -1]) < 1e-4):
             pall_now = np.concatenate([p, extra_values, [t_start]])
-            volt_now = float(loop.control(xf[:, -1], grid[-1], pall_now)[0])
+            volt_now = float(loop.control(loop.complete(xf[:, -1:])[:, 0], grid[-1], pall_now)[0])
             raise SimulationError(
                 f"the train stalled at t = {t_start + grid[-1]:.1f} s at {xf[0, -1]:.2f} m, before the finish: "
                 + _stall_cause(model, float(xf[0, -1]), volt_now)
@@ -529,7 +549,7 @@ def _run(
         n_chunk = _chunk_to_finish(n_next, finish - float(pos[-1]), float(x[speed_row]), settings.dt_s)
         n_next = n_next - n_chunk if n_chunk < n_next else n_full
     t_all = np.concatenate(ts)
-    x_all = np.hstack(xs)
+    x_all = loop.complete(np.hstack(xs))
     u_all, b_all = call_along(loop.along, [x_all, t_all], [extra_values])
     # The states were checked chunk by chunk: the whole check again only for a voltage out of bounds.
     if not np.all(np.abs(u_all) <= physical_bounds(model)["voltage_abs_max_V"]):
@@ -699,6 +719,12 @@ def _in_pieces(
     return np.hstack(blocks)[:, :n_chunk]
 
 
+def closed_form_yaw(model: TrainModel) -> bool:
+    """Whether the forward and feedback runs of this model have the guided bodies' yaw in
+    closed form (:class:`_GuidedYaw`): on G-scale routes with curves."""
+    return per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model)) is not None
+
+
 def simulate_forward(
     model: TrainModel,
     voltage_V: float = 5.6,
@@ -706,7 +732,7 @@ def simulate_forward(
     settings: IntegratorSettings | None = None,
 ) -> Solution:
     """Forward simulation at a constant track voltage, from rest to the finish."""
-    settings = resolved(settings or IntegratorSettings(), model)
+    settings = resolved(settings or IntegratorSettings(), model, closed_form_yaw(model))
     p = model.p0 if p is None else p
 
     def law() -> Law:
@@ -785,7 +811,7 @@ def simulate_feedback(
 ) -> Solution:
     """Feedback inverse simulation (paper §2.5): the loop of Eq. (17) around the model."""
     feedback = feedback or FeedbackSettings()
-    settings = resolved(settings or IntegratorSettings(), model)
+    settings = resolved(settings or IntegratorSettings(), model, closed_form_yaw(model))
     p = model.p0 if p is None else p
     reference = per_model_cache(
         model,
