@@ -95,7 +95,9 @@ class ScipyLoop:
         voltage, brake = integrate.feedback_control(model, reference, fb, t, gain)
         ode_fn = integrate._ode_function(model, self.settings)  # the function CVODES gets
         guided = integrate._guided_yaw_functions(model, self.settings)
-        self.loop = integrate._build_loop(model, (voltage, brake, gain, t), ode_fn, self.settings, guided)
+        self.loop = integrate._build_loop(
+            model, (voltage, brake, gain, t, None), ode_fn, self.settings, guided
+        )
         dae = self.loop.dae
         self.rhs = ca.Function("rhs", [dae["t"], dae["x"], dae["p"]], [dae["ode"]])
         self.jac = ca.Function(
@@ -138,12 +140,13 @@ class ScipyLoop:
             raise RuntimeError(f"solve_ivp {method} did not reach the finish: {res.message}")
         states = res.y
         if self.guided is not None:
-            unused = [np.zeros(1), np.zeros(1), np.zeros(self.model.p.numel())]
-            states = call_along(self.loop.full_state, [res.y], unused)[0]
+            states = np.zeros((self.model.nx, res.y.shape[1]))
+            states[self.guided.keep] = res.y
+            states = self.loop.complete(states)  # the guided yaw rows, as a run fills them in
         return res.t, states, float(res.t_events[0][0])
 
     def solution(self, t: np.ndarray, x: np.ndarray, t_fin: float) -> Solution:
-        u, b = call_along(self.loop.along, [x, t], [np.array([GAIN_V_PER_MPS])])
+        u, b, _ = call_along(self.loop.along, [x, t], [np.array([GAIN_V_PER_MPS])])
         return Solution(self.model, "feedback", t, x, u, self.model.p0, None, t_fin, {}, brake_N=b)
 
 

@@ -166,7 +166,7 @@ def test_the_finish_position_is_the_models_body_position(model):
     rng = np.random.default_rng(3)
     x = model.initial_state()[:, None] + rng.normal(scale=0.1, size=(model.nx, 7))
     loop = integrate._build_loop(
-        model, (ca.SX(0), None, ca.SX.sym("V"), ca.SX.sym("t")), model.ode_with_brake,
+        model, (ca.SX(0), None, ca.SX.sym("V"), ca.SX.sym("t"), None), model.ode_with_brake,
         integrate.resolved(IntegratorSettings(), model),
     )  # fmt: skip
     body, _ = integrate.finish_point(model)

@@ -246,14 +246,17 @@ class _GuidedYaw:
     capped so as not to step over one; nothing else in the model depends on them except
     the unguided bodies' yaw (Eq. 15), which reads them as given.
 
-    ``ode`` is the model's right-hand side on the other rows, ``full`` the whole state,
-    both functions of those rows (``y``), the voltage, the brake force and ``p`` (``full``
-    reads ``y`` only), compiled into a library of their own (``compiled``; ``full`` is its
-    extra function)."""
+    ``ode`` is the model's right-hand side on the other rows, ``full`` the whole state and
+    ``yaw_rows`` the closed-form rows alone, all functions of those rows (``y``), the
+    voltage, the brake force and ``p`` (``full`` and ``yaw_rows`` read ``y`` only);
+    ``ode`` and ``yaw_rows`` are compiled into a library of their own (``compiled``;
+    ``yaw_rows`` is its extra function)."""
 
     keep: np.ndarray  # the state rows CVODES integrates
+    rows: np.ndarray  # ... and those that follow in closed form
     ode: ca.Function
     full: ca.Function
+    yaw_rows: ca.Function  # the state's ``rows`` alone, as ``full`` gives them
     compiled: Compiled
 
     def integrated(self, x: np.ndarray) -> np.ndarray:
@@ -300,11 +303,22 @@ def _guided_yaw(model: TrainModel) -> _GuidedYaw | None:
     rhs = model.ode_with_brake(x, u, brake, p)[keep.tolist()]
     ode = ca.Function("ode_guided_yaw", [y, u, brake, p], [rhs], names, ["ydot"])
     full = ca.Function("state_guided_yaw", [y, u, brake, p], [x], names, ["x"])
+    yaw_rows = [i for i in range(model.nx) if i not in set(keep.tolist())]
+    # what a run evaluates at every sample it keeps: the closed-form rows alone, with
+    # their common subexpressions (the bodies' chainages) shared, 0.7x the whole state
+    rows = ca.Function("guided_yaw_rows", [y, u, brake, p], [ca.cse(x[yaw_rows])], names, ["yaw_rows"])
     # the check point of TrainModel.ode_for_cvodes_compiled, away from rest
     y_check = x0[keep] + 0.01
     u_check = 0.5 * (model.train.voltage_min_V + model.train.voltage_max_V)
     check = [y_check, np.array(u_check), np.array(0.1 * model.train.brake_max_force_N), model.p0]
-    return _GuidedYaw(keep=keep, ode=ode, full=full, compiled=Compiled(ode, check, extra=[full]))
+    return _GuidedYaw(
+        keep=keep,
+        rows=np.array(yaw_rows),
+        ode=ode,
+        full=full,
+        yaw_rows=rows,
+        compiled=Compiled(ode, check, extra=[rows]),
+    )
 
 
 @dataclass
@@ -324,7 +338,7 @@ class _Loop:
     finish_row: np.ndarray | None  # ... is finish_row @ x + finish_offset, where it is linear
     finish_offset: float
     guided_yaw: _GuidedYaw | None = None  # where CVODES integrates the other states only
-    full_state: ca.Function | None = None  # ... the model's state from those (_GuidedYaw.full)
+    yaw_rows: ca.Function | None = None  # ... the other rows from those (_GuidedYaw.yaw_rows)
     integrators: dict[int, ca.Function] = field(default_factory=dict)
 
     def integrator(self, n: int, dt_s: float) -> ca.Function:
@@ -353,8 +367,10 @@ class _Loop:
         """States from :meth:`integrate` (columns) with the guided bodies' yaw filled in."""
         if self.guided_yaw is None:
             return x
-        unused = [np.zeros(1), np.zeros(1), np.zeros(self.full_state.nnz_in(3))]  # voltage, brake, p
-        return call_along(self.full_state, [x[self.guided_yaw.keep]], unused)[0]
+        unused = [np.zeros(1), np.zeros(1), np.zeros(self.yaw_rows.nnz_in(3))]  # voltage, brake, p
+        out = x.copy()
+        out[self.guided_yaw.rows] = call_along(self.yaw_rows, [x[self.guided_yaw.keep]], unused)[0]
+        return out
 
     def finish_position(self, x: np.ndarray) -> np.ndarray:
         """The finish body's chainage at each column of ``x`` (a state, or states, from
@@ -382,8 +398,10 @@ def per_model_cache(model: TrainModel, key: tuple | None, build: Callable[[], T]
 
 
 # A control law: the voltage and brake force (None: no brakes) as expressions of the state
-# model.x, the time t and the law's own symbols ``extra``: (voltage, brake, extra, t).
-Law = tuple[ca.SX, ca.SX | None, ca.SX, ca.SX]
+# model.x, the time t and the law's own symbols ``extra``, and a signal the run reports
+# along with them (None: none; the feedback's reference speed, evaluated in the same call
+# at every sample): (voltage, brake, extra, t, reported).
+Law = tuple[ca.SX, ca.SX | None, ca.SX, ca.SX, ca.SX | None]
 
 
 def _build_loop(
@@ -396,13 +414,13 @@ def _build_loop(
     """The :class:`_Loop` of ``law`` around ``ode_fn``, or where ``guided`` is given
     (:func:`_guided_yaw_functions`), around its right-hand side without the guided bodies'
     yaw, which its state function gives."""
-    voltage, brake, extra, t = law
+    voltage, brake, extra, t, reported = law
     body, _ = finish_point(model)
     t0 = ca.SX.sym("t0")
     pall = ca.vertcat(model.p, extra, t0)
     brake = ca.SX(0) if brake is None else brake
     control = ca.Function("control", [model.x, t, pall], ca.substitute([voltage, brake], [t], [t + t0]))
-    guided_yaw, full_state = (None, None) if guided is None else (guided[0], guided[2])
+    guided_yaw, closed_rows = (None, None) if guided is None else (guided[0], guided[2])
     if guided is None:
         sym = _symbol_type(model, ode_fn)
         x_s, t_s, p_s = sym.sym("x", model.nx), sym.sym("t"), sym.sym("p", pall.numel())
@@ -437,12 +455,14 @@ def _build_loop(
         dae=dae,
         opts=_cvodes_options(model, settings, guided_yaw_integrated=guided_yaw is None),
         control=control,
-        along=ca.Function("u", [model.x, t, extra], [voltage, brake]),
+        along=ca.Function(
+            "u", [model.x, t, extra], [voltage, brake, ca.SX(0) if reported is None else reported]
+        ),
         finish_fun=ca.Function("finish_pos", [model.x], [position]),
         finish_row=row,
         finish_offset=offset,
         guided_yaw=guided_yaw,
-        full_state=full_state,
+        yaw_rows=closed_rows,
     )
 
 
@@ -474,8 +494,10 @@ def _run(
     p: np.ndarray,
     settings: IntegratorSettings,
     key: tuple | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """Integrate chunk by chunk until the finish body passes the finish chainage.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Integrate chunk by chunk until the finish body passes the finish chainage: the
+    times, states, voltages, brake forces and the law's reported signal at the samples,
+    and the finish time.
 
     ``law()`` builds the control law (:data:`Law`), with ``extra_values`` for its symbols;
     the integrator works on chunks of equal length, so absolute time enters as a
@@ -550,11 +572,11 @@ def _run(
         n_next = n_next - n_chunk if n_chunk < n_next else n_full
     t_all = np.concatenate(ts)
     x_all = loop.complete(np.hstack(xs))
-    u_all, b_all = call_along(loop.along, [x_all, t_all], [extra_values])
+    u_all, b_all, r_all = call_along(loop.along, [x_all, t_all], [extra_values])
     # The states were checked chunk by chunk: the whole check again only for a voltage out of bounds.
     if not np.all(np.abs(u_all) <= physical_bounds(model)["voltage_abs_max_V"]):
         _check_physical(model, x_all, t_all, u_all)
-    return t_all, x_all, u_all, b_all, float(finish_time)
+    return t_all, x_all, u_all, b_all, r_all, float(finish_time)
 
 
 def _integrate(integ: ca.Function, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -655,13 +677,14 @@ def _guided_yaw_functions(
     model: TrainModel, settings: IntegratorSettings
 ) -> tuple[_GuidedYaw, ca.Function, ca.Function] | None:
     """:func:`_guided_yaw` of the model (built once per model), with its right-hand side
-    and state function compiled or interpreted as :func:`_compiled_or_not` decides."""
+    and closed-form rows (:attr:`_GuidedYaw.yaw_rows`) compiled or interpreted as
+    :func:`_compiled_or_not` decides."""
     guided = per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model))
     if guided is None:
         return None
     ode = _compiled_or_not(guided.compiled, guided.ode, settings)
-    full = guided.compiled.extra(guided.full.name()) if ode is not guided.ode else None
-    return guided, ode, full or guided.full
+    rows = guided.compiled.extra(guided.yaw_rows.name()) if ode is not guided.ode else None
+    return guided, ode, rows or guided.yaw_rows
 
 
 def _compiled_or_not(
@@ -737,9 +760,9 @@ def simulate_forward(
 
     def law() -> Law:
         v_sym = ca.SX.sym("V")
-        return v_sym, None, v_sym, ca.SX.sym("t")
+        return v_sym, None, v_sym, ca.SX.sym("t"), None
 
-    t_all, x_all, u_all, _, t_fin = _run(model, law, np.array([voltage_V]), p, settings, key=("forward",))
+    t_all, x_all, u_all, _, _, t_fin = _run(model, law, np.array([voltage_V]), p, settings, key=("forward",))
     log.info("forward simulation at %.3f V reached the finish at t = %.2f s", voltage_V, t_fin)
     return Solution(model, "forward", t_all, x_all, u_all, p, None, t_fin, {"voltage_V": voltage_V})
 
@@ -827,10 +850,12 @@ def simulate_feedback(
 
     def law() -> Law:
         t, gain = ca.SX.sym("t"), ca.SX.sym("K")
-        return (*feedback_control(model, reference, feedback, t, gain), gain, t)
+        front = model.body_positions_expr(model.x)[model.train.front_index]
+        speed_ref = reference.speed_expr(t, front)  # as feedback_control reads it
+        return (*feedback_control(model, reference, feedback, t, gain), gain, t, speed_ref)
 
     try:
-        t_all, x_all, u_all, b_all, t_fin = _run(
+        t_all, x_all, u_all, b_all, ref_all, t_fin = _run(
             model, law, np.array([feedback.gain_V_per_mps]), p, settings,
             key=("feedback", feedback.reference, feedback.clip),
         )  # fmt: skip
@@ -844,7 +869,7 @@ def simulate_feedback(
         x_all,
         u_all,
         p,
-        _reference_along(model, reference, t_all, x_all),
+        ref_all,
         t_fin,
         {
             "gain_V_per_mps": feedback.gain_V_per_mps,
@@ -874,20 +899,6 @@ def _loop_verdict(model: TrainModel, feedback: FeedbackSettings, reference: Refe
             f"the linearised loop on {section} is unstable{clip}"
         )
     return f"K = {gain:g} V/(m/s) is below the critical gain {k_crit:.0f} V/(m/s) on {section}{clip}"
-
-
-def _reference_along(
-    model: TrainModel, reference: Reference, t_s: np.ndarray, x_all: np.ndarray
-) -> np.ndarray:
-    """The reference speed along a trajectory (:meth:`Reference.speed_along`, in one call)."""
-
-    def build() -> ca.Function:
-        t = ca.SX.sym("t")
-        front = model.body_positions_expr(model.x)[model.train.front_index]
-        return ca.Function("reference_along", [model.x, t], [reference.speed_expr(t, front)])
-
-    fun = per_model_cache(model, ("reference_along", reference.settings), build)
-    return call_along(fun, [x_all, t_s])[0]
 
 
 def _positions(model: TrainModel, x_all: np.ndarray, body: int) -> np.ndarray:
