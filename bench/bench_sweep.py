@@ -8,9 +8,12 @@ In one run:
 
 1. ``--runs`` feedback IS scenarios on the test route (BR232 + Gondola, multibody), a
    grid over the gain and the locomotive's carbody mass, swept on a local cluster of one
-   worker and on one of two (both clusters started before either sweep is timed, each
-   sweep writing its own results directory), one after the other. Target: two workers
-   take at most 0.55 of one.
+   worker and on one of two, as ``railocp sweep`` starts them (each started, and warmed
+   up by a sweep of two runs per worker in which every worker imports the package and
+   builds the model, before its sweep is timed, and closed after it, so that only one is
+   alive at a time; each sweep writing its own results directory), ``--rounds`` times alternating; the median
+   round's ratio is quoted. Target: two workers take at most
+   0.55 of one.
 2. The per-scenario overhead of the sweep: its wall time times the workers, less the time
    the workers spent in the runs (``model_s + run_s`` of every row), per scenario, against
    the mean run. Target: at most 10 %.
@@ -60,9 +63,12 @@ def _spec(runs: int) -> dict:
 
 
 def _cluster(n: int):
-    from distributed import Client, LocalCluster
+    """A local cluster as ``railocp sweep`` starts one (:func:`rail_ocp.sweep.run.local_cluster`)."""
+    from distributed import Client
 
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+    from rail_ocp.sweep.run import local_cluster
+
+    cluster = local_cluster(n)
     return cluster, Client(cluster)
 
 
@@ -86,6 +92,25 @@ def _sweep(spec, client, n_workers: int) -> dict:
         "overhead_fraction_of_run": overhead / float(frame["run_s"].mean()),
         "model_builds": int((~frame["model_cached"].astype(bool)).sum()),
     }
+
+
+def _timed_sweep(spec, n_workers: int) -> dict:
+    """:func:`_sweep` on a cluster of its own, started and warmed up before the clock and
+    closed after: only one cluster is alive at a time (an idle one's heartbeats and
+    monitors would take CPU from the other's workers)."""
+    cluster, client = _cluster(n_workers)
+    try:
+        client.wait_for_workers(n_workers)
+        # warm: every worker imports the package and builds the model in a sweep of its
+        # own (two runs per worker) before the clock, as the first tasks of any sweep do
+        warm = _sweep(parse_spec(_spec(2 * n_workers)), client, n_workers)
+        return _sweep(spec, client, n_workers) | {
+            "warm_up_wall_s": warm["wall_s"],
+            "warm_up_model_builds": warm["model_builds"],
+        }
+    finally:
+        client.close()
+        cluster.close()
 
 
 def _noop(i: int) -> int:
@@ -179,23 +204,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=200, help="feedback scenarios per sweep")
     ap.add_argument("--noop", type=int, default=2000, help="no-op tasks for the scheduler's throughput")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="alternating one-worker and two-worker sweeps (the median ratio)",
+    )
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     args = ap.parse_args()
     load_before = os.getloadavg()
     spec = parse_spec(_spec(args.runs))
-    one, one_client = _cluster(1)
+    rounds = []
+    for _ in range(args.rounds):  # alternating, so that both see the same machine load
+        pair = (_timed_sweep(spec, 1), _timed_sweep(spec, 2))
+        rounds.append(
+            {"one_worker": pair[0], "two_workers": pair[1], "ratio": pair[1]["wall_s"] / pair[0]["wall_s"]}
+        )
+    r1, r2 = (lambda r: (r["one_worker"], r["two_workers"]))(
+        sorted(rounds, key=lambda r: r["ratio"])[len(rounds) // 2]
+    )
     two, two_client = _cluster(2)
     try:
-        r1 = _sweep(spec, one_client, 1)
-        r2 = _sweep(spec, two_client, 2)
         traffic = _traffic(two_client, args.noop)
         ship = _ship_or_rebuild(two_client)
     finally:
-        for c in (one_client, two_client):
-            c.close()
-        for c in (one, two):
-            c.close()
-    ratio = r2["wall_s"] / r1["wall_s"]
+        two_client.close()
+        two.close()
+    ratio = statistics.median(r["ratio"] for r in rounds)
     per_run = r2["mean_run_s"]
     # 64 workers finishing a run each every per_run seconds: what reaches the scheduler and driver
     rate_64 = 64 / per_run
@@ -210,6 +245,8 @@ def main() -> None:
         "one_worker": r1,
         "two_workers": r2,
         "two_over_one": ratio,
+        "two_over_one_by_round": [r["ratio"] for r in rounds],
+        "rounds": rounds,
         "target_two_over_one": 0.55,
         "overhead_fraction_of_run_two_workers": r2["overhead_fraction_of_run"],
         "target_overhead_fraction": 0.10,
@@ -226,8 +263,10 @@ def main() -> None:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sweep.json").write_text(json.dumps(report, indent=2) + "\n")
+    by_round = ", ".join(f"{r['ratio']:.3f}" for r in rounds)
     print(
-        f"{args.runs} feedback runs: 1 worker {r1['wall_s']:.1f} s, 2 workers {r2['wall_s']:.1f} s, ratio {ratio:.3f} (target <= 0.55)"
+        f"{args.runs} feedback runs: 1 worker {r1['wall_s']:.1f} s, 2 workers {r2['wall_s']:.1f} s (median round), "
+        f"ratio {ratio:.3f} (target <= 0.55; rounds {by_round})"
     )
     print(
         f"overhead per scenario (2 workers): {r2['overhead_per_scenario_s'] * 1e3:.1f} ms = "

@@ -5,6 +5,7 @@ so that the module takes some tens of seconds with the cluster's start."""
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import signal
@@ -114,6 +115,29 @@ def test_failing_scenario_recorded_and_the_others_finish(swept):
     for rid, status in zip(frame["id"], frame["status"], strict=True):
         done = (out / "results" / "runs" / rid / "summary.json").exists()
         assert done == (status == "ok")
+
+
+def test_batched_tasks_give_the_rows_a_task_per_scenario_gives(swept, client, tmp_path, monkeypatch):
+    # a simulation's scenarios go to the workers several per task (bench/bench_sweep.py: 200
+    # runs in 37 tasks on 2 workers); here forced to 3, 1, 1, 1 per task on the 6 scenarios, the
+    # first task holding a failing one: the rows must be the one-per-task sweep's, value for value
+    sweep_run = importlib.import_module("rail_ocp.sweep.run")  # the package's ``run`` is the function
+    spec = load_spec(swept[1])
+    scenarios = spec.scenarios()
+    assert [len(t) for t in sweep_run.tasks(scenarios, set(), 2)] == [1] * 6  # too few to batch
+    monkeypatch.setattr(sweep_run, "TASKS_PER_WORKER", 1)
+    batches = sweep_run.tasks(scenarios, set(), 2)
+    assert [[s.id for s in t] for t in batches] == [[s.id for s in scenarios[:3]]] + [
+        [s.id] for s in scenarios[3:]
+    ]
+    grouped = sweep_run.tasks(scenarios, {scenarios[0].id}, 2)  # one of a minimum-time group: alone
+    assert [len(t) for t in grouped] == [1, 2, 1, 1, 1]
+    frame = run(spec, client=client, out=tmp_path)
+    columns = [c for c in swept[2].columns if c not in ("model_s", "model_cached", "run_s", "worker")]
+    pd.testing.assert_frame_equal(_missing_as_none(frame[columns]), _missing_as_none(swept[2][columns]))
+    assert list(frame["status"]) == ["ok", "ok", "failed", "failed", "ok", "ok"]
+    for rid, status in zip(frame["id"], frame["status"], strict=True):
+        assert (tmp_path / "runs" / rid / "summary.json").exists() == (status == "ok")
 
 
 def test_rerun_skips_the_finished_runs(swept, client):

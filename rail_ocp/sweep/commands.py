@@ -41,6 +41,7 @@ __all__ = [
     "Command",
     "controller_parameters",
     "execute",
+    "execute_batch",
     "execute_minimum_time",
     "minimum_time_group",
     "model_for",
@@ -88,6 +89,9 @@ class Command:
     one_of
         Settings of which every scenario gives exactly one (a ``false`` flag counts as
         not given).
+    batched
+        Whether its runs are short enough (simulations: a tenth of a second on the test
+        route) that several go to a worker as one Dask task (:func:`execute_batch`).
     """
 
     name: str
@@ -99,6 +103,7 @@ class Command:
     uses: Callable[[Settings], frozenset[str]] = _uses_nothing
     model_defaults: tuple[tuple[str, Any], ...] = ()
     one_of: tuple[str, ...] = ()
+    batched: bool = False
 
 
 COMMANDS: dict[str, Command] = {}
@@ -127,6 +132,7 @@ def register(
     uses: Callable[[Settings], frozenset[str]] | None = None,
     model_defaults: dict[str, Any] | None = None,
     one_of: tuple[str, ...] = (),
+    batched: bool = False,
 ) -> Callable[[Runner], Runner]:
     """Add a command to :data:`COMMANDS` (a decorator of its runner; the arguments are
     :class:`Command`'s attributes)."""
@@ -135,7 +141,16 @@ def register(
         keys = frozenset(settings) | frozenset(MODEL_KEYS)
         defaults = tuple((model_defaults or {}).items())
         COMMANDS[name] = Command(
-            name, func, keys, figures, yaw, accepts_parameters, uses or _uses_nothing, defaults, one_of
+            name,
+            func,
+            keys,
+            figures,
+            yaw,
+            accepts_parameters,
+            uses or _uses_nothing,
+            defaults,
+            one_of,
+            batched,
         )
         return func
 
@@ -308,7 +323,9 @@ def _tables(sol: Any, s: Settings, save: str) -> dict[str, pd.DataFrame]:
 # --------------------------------------------------------------------------- commands
 
 
-@register("forward", ("voltage", "dt", "compile"), ("journey_time_s", "energy_J", "max_speed_mps"))
+@register(
+    "forward", ("voltage", "dt", "compile"), ("journey_time_s", "energy_J", "max_speed_mps"), batched=True
+)
 def _forward(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.reports.export import summary
     from rail_ocp.simulate.integrate import simulate_forward
@@ -326,6 +343,7 @@ def _forward(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, A
     ("gain", "clip", "dt", "compile", *_REFERENCE),
     ("journey_time_s", "energy_J", "max_coupler_force_N", "critical_gain_V_per_mps"),
     uses=lambda s: _BOTH if s.get("clip", True) else _BRAKING,
+    batched=True,
 )
 def _feedback(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any], dict[str, Any]]:
     from rail_ocp.reports.export import summary
@@ -688,3 +706,10 @@ def execute(
     shared = [] if minimum is None else minimum["warnings"]
     out["warnings"] = "; ".join(shared + collect.messages) or None
     return out
+
+
+def execute_batch(command: str, settings: list[Settings], save: str = "summary") -> list[dict[str, Any]]:
+    """:func:`execute` of each of several scenarios in turn, as one Dask task: for the
+    commands whose runs are short (:attr:`Command.batched`), so that the scheduler, the
+    client and the workers' event loops handle a message per batch, not per run."""
+    return [execute(command, s, save) for s in settings]

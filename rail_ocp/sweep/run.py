@@ -34,11 +34,11 @@ import pandas as pd
 
 from rail_ocp.errors import RailOcpError
 from rail_ocp.io.files import write_atomic, write_csv, write_json
-from rail_ocp.sweep.commands import execute, execute_minimum_time, minimum_time_group
+from rail_ocp.sweep.commands import COMMANDS, execute, execute_batch, execute_minimum_time, minimum_time_group
 from rail_ocp.sweep.spec import Scenario, SweepSpec, load_spec
 
 if TYPE_CHECKING:
-    from distributed import Client
+    from distributed import Client, LocalCluster
 
 __all__ = ["MINIMUM_TIME", "connect", "finished", "flatten_summary", "minimum_time_groups", "run"]
 
@@ -168,7 +168,7 @@ def connect(client: Client | None, scheduler: str | None, workers: int | None) -
         yield client
         return
     try:
-        from distributed import Client, LocalCluster
+        from distributed import Client
     except ModuleNotFoundError:
         raise RailOcpError("the sweep runs on Dask: pip install 'rail_ocp[sweep]'") from None
 
@@ -178,21 +178,42 @@ def connect(client: Client | None, scheduler: str | None, workers: int | None) -
             yield remote
         return
     n = workers or os.cpu_count() or 1
-    with (
-        LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as local,
-    ):
+    with local_cluster(n) as cluster, Client(cluster) as local:
         if "dashboard" in cluster.scheduler.services:
             log.info("Dask local cluster of %d workers; dashboard at %s", n, local.dashboard_link)
         else:
             log.info("Dask local cluster of %d workers (no dashboard: it needs bokeh)", n)
         yield local
+
+
+def local_cluster(workers: int) -> LocalCluster:
+    """A Dask cluster on this machine: ``workers`` processes of one thread each, its
+    dashboard on a free port, its logs silenced below errors."""
+    import dask
+    from distributed import LocalCluster
+
+    # No work stealing: the scheduler queues the tasks until a worker is free (Dask's
+    # default worker-saturation), so there is nothing to steal, and its periodic balancing
+    # took CPU from the workers' cores (200 feedback runs on 2 workers: the driver's CPU
+    # 1.7-1.75 s instead of 2.1-2.16 s, bench/bench_sweep.py). And glibc's own malloc
+    # thresholds in the workers: Dask's nanny fixes MALLOC_TRIM_THRESHOLD_ at 64 KiB (to
+    # hand freed memory back to the system), which also fixes the mmap threshold, so
+    # every array a run allocates is mapped and faulted in afresh: a feedback IS on the
+    # test route took 121 instead of 108 ms in a plain process with it set.
+    environ = {
+        k: v
+        for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+        if k != "MALLOC_TRIM_THRESHOLD_"
+    }
+    settings = {"distributed.scheduler.work-stealing": False, "distributed.nanny.pre-spawn-environ": environ}
+    with dask.config.set(settings):
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
 
 
 @contextlib.contextmanager
@@ -271,6 +292,37 @@ def run(
     return frame
 
 
+# The scenarios of a batched command (:attr:`Command.batched`: the simulations) go to the
+# workers in tasks of up to BATCH_MAX, each task at most the remaining scenarios over
+# TASKS_PER_WORKER times the workers (guided self-scheduling): large tasks first, then
+# smaller ones, down to one scenario at the end, so that no worker waits long for the
+# others to finish. 200 feedback runs on 2 workers: 37 tasks instead of 200. A sweep of
+# fewer than twice TASKS_PER_WORKER runs per worker keeps a task per scenario.
+BATCH_MAX = 16
+TASKS_PER_WORKER = 4
+
+
+def tasks(pending: list[Scenario], grouped: set[str], workers: int) -> list[list[Scenario]]:
+    """The pending scenarios as Dask tasks, in the order of their first scenario: those
+    of a batched command (and of no minimum-time group) in lists of equal commands, every
+    other scenario alone."""
+    out: list[list[Scenario]] = []
+    runs: dict[str, list[Scenario]] = {}
+    for s in pending:
+        if COMMANDS[s.command].batched and s.id not in grouped:
+            runs.setdefault(s.command, []).append(s)
+        else:
+            out.append([s])
+    for items in runs.values():
+        start = 0
+        while start < len(items):
+            size = max(1, min(BATCH_MAX, (len(items) - start) // (TASKS_PER_WORKER * max(1, workers))))
+            out.append(items[start : start + size])
+            start += size
+    order = {s.id: k for k, s in enumerate(pending)}
+    return sorted(out, key=lambda task: order[task[0].id])
+
+
 def _run_pending(
     spec: SweepSpec, pending: list[Scenario], axes: list[str], rows: dict[str, dict[str, Any]],
     out: Path | None, client: Client | None, scheduler: str | None, workers: int | None, progress: bool,
@@ -296,11 +348,19 @@ def _run_pending(
         if groups:
             log.info("sweep: %d minimum-time groups, %d to solve", len(groups), len(solving))
         futures = []
-        for s in pending:
-            shared = () if s.id not in group_of else (minimum[group_of[s.id]],)
-            fut = c.submit(execute, s.command, s.settings, save, *shared, key=f"{s.command}-{s.id}-{token}")
-            futures.append((fut, s))
-        scenario_of = {fut.key: s for fut, s in futures}
+        for task in tasks(pending, set(group_of), len(c.scheduler_info()["workers"])):
+            s = task[0]
+            if len(task) > 1:
+                settings = [t.settings for t in task]
+                key = f"{s.command}-batch-{s.id}-{len(task)}-{token}"
+                fut = c.submit(execute_batch, s.command, settings, save, key=key)
+            else:
+                shared = () if s.id not in group_of else (minimum[group_of[s.id]],)
+                fut = c.submit(
+                    execute, s.command, s.settings, save, *shared, key=f"{s.command}-{s.id}-{token}"
+                )
+            futures.append((fut, task))
+        scenarios_of = {fut.key: task for fut, task in futures}
         failed = 0
         started = time.perf_counter()
         try:
@@ -310,14 +370,17 @@ def _run_pending(
                     gid = solving[fut.key]
                     _take_minimum(fut, groups[gid][0], None if out is None else out / "runs" / gid)
                     continue
-                scenario = scenario_of[fut.key]
-                _take(fut, scenario, axes, rows, out, group_of.get(scenario.id))
-                failed += rows[scenario.id]["status"] != "ok"
-                tick(failed)
+                task = scenarios_of[fut.key]
+                for scenario, result in zip(task, _results(fut, len(task)), strict=True):
+                    _take(scenario, result, axes, rows, out, group_of.get(scenario.id))
+                    failed += rows[scenario.id]["status"] != "ok"
+                    tick(failed)
         except BaseException:  # Ctrl-C, a lost scheduler: what has finished is on disk already
             c.cancel([f for f, _ in futures] + list(minimum.values()))
             raise
-        log.info("sweep: %d runs in %.2f s", len(futures), time.perf_counter() - started)
+        log.info(
+            "sweep: %d runs in %d tasks in %.2f s", len(pending), len(futures), time.perf_counter() - started
+        )
 
 
 def _take_minimum(fut: Any, settings: dict[str, Any], run_dir: Path | None) -> None:
@@ -332,24 +395,27 @@ def _take_minimum(fut: Any, settings: dict[str, Any], run_dir: Path | None) -> N
         _record_minimum(run_dir, settings, result)
 
 
+def _results(fut: Any, n: int) -> list[dict[str, Any]]:
+    """The results of a task's ``n`` scenarios (:func:`execute`'s, or
+    :func:`execute_batch`'s), or, where the task itself was lost (a worker died, a
+    scheduler error), its error for each of them."""
+    try:
+        result = fut.result()
+    except Exception as exc:
+        msg = [ln for ln in str(exc).splitlines() if ln.strip()] or [""]
+        lost = {"status": "failed", "error": f"{type(exc).__name__}: {msg[-1]}", "summary": {}, "tables": {}}
+        return [lost] * n
+    return result if isinstance(result, list) else [result]
+
+
 def _take(
-    fut: Any,
     scenario: Scenario,
+    result: dict[str, Any],
     axes: list[str],
     rows: dict[str, dict[str, Any]],
     out: Path | None,
     group: str | None = None,
 ) -> None:
-    try:
-        result = fut.result()
-    except Exception as exc:  # the task itself was lost (a worker died, a scheduler error)
-        msg = [ln for ln in str(exc).splitlines() if ln.strip()] or [""]
-        result = {
-            "status": "failed",
-            "error": f"{type(exc).__name__}: {msg[-1]}",
-            "summary": {},
-            "tables": {},
-        }
     row = _row(scenario, axes, result, group)
     rows[scenario.id] = row
     if out is not None:

@@ -32,6 +32,7 @@ name ends in its unit in brackets). A ``*`` in a parameter name matches any text
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -214,9 +215,11 @@ class Scenario:
         self.settings = dict(settings)
         self.swept = swept
 
-    @property
+    @functools.cached_property
     def id(self) -> str:
-        """A digest of the command and settings: the same scenario always has the same id."""
+        """A digest of the command and settings: the same scenario always has the same id
+        (computed once: a sweep asks for it a dozen times per scenario, and its settings are
+        a copy nothing changes)."""
         text = json.dumps({"command": self.command, **self.settings}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
