@@ -200,3 +200,27 @@ def test_rerun_skips_the_finished_and_reuses_a_kept_minimum_time(swept, lines, c
     for key in ("energy_kWh", "trip_time_s", "minimum_time_s", "ipopt_iterations"):
         assert third[key] == lost[key], key
     assert third["run_s"] != lost["run_s"]  # this one ran again
+
+
+def test_a_failed_minimum_time_fails_its_scenario_and_leaves_no_log_handler():
+    # the scenario fails with the group's error before any run; the warnings collector of
+    # a run must not stay on the package's logger (it did on this early return)
+    import logging
+
+    from rail_ocp.sweep.commands import execute
+
+    logger = logging.getLogger("rail_ocp")
+    before = list(logger.handlers)
+    failed = {
+        "status": "failed",
+        "error": "TrainError: cannot start",
+        "warnings": ["slipping"],
+        "minimum": None,
+    }
+    out = execute("eco", {"time_reserve": 10.0}, minimum=failed)
+    assert (out["status"], out["error"], out["warnings"]) == (
+        "failed",
+        "TrainError: cannot start",
+        "slipping",
+    )
+    assert logger.handlers == before

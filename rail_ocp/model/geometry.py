@@ -21,6 +21,7 @@ straights, circular arcs and clothoids, by Gauss-Legendre quadrature of
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -100,13 +101,26 @@ class RouteGeometry:
         return expr
 
     def _curvature_sum(self, s: ca.SX) -> ca.SX:
+        return self._curvature_series(self.segments[0][2] * ca.SX.ones(s.shape), s, smoothstep, smoothramp)
+
+    def _curvature_series(
+        self,
+        start: ca.SX,
+        s: ca.SX,
+        step: Callable[[ca.SX, float], ca.SX],
+        ramp: Callable[[ca.SX, float], ca.SX],
+    ) -> ca.SX:
+        """``start`` plus, at each break of the curvature, its jump times ``step`` and its
+        change of slope times ``ramp`` (of ``s`` less the break's chainage, over the
+        smoothing length): the smoothed curvature, or with each basis function replaced
+        by its integral, the heading."""
         w = self.route.smoothing_length_m
-        expr = self.segments[0][2] * ca.SX.ones(s.shape)
+        expr = start
         for pos, jump, dslope in self._curvature_breaks:
             if jump != 0.0:
-                expr += jump * smoothstep(s - pos, w)
+                expr += jump * step(s - pos, w)
             if dslope != 0.0:
-                expr += dslope * smoothramp(s - pos, w)
+                expr += dslope * ramp(s - pos, w)
         return expr
 
     def heading_expr(self, s: ca.SX) -> ca.SX:
@@ -115,14 +129,7 @@ class RouteGeometry:
         curvature to rounding, so a body whose yaw rate is ``kappa(s) v`` turns by exactly
         this (Eq. 10 as completed in docs/model.md). Built from the breakpoints; a route
         read through tables (more than :attr:`TABLE_THRESHOLD` of them) has none here."""
-        w = self.route.smoothing_length_m
-        expr = self.segments[0][2] * s
-        for pos, jump, dslope in self._curvature_breaks:
-            if jump != 0.0:
-                expr += jump * smoothramp(s - pos, w)
-            if dslope != 0.0:
-                expr += dslope * smoothramp_integral(s - pos, w)
-        return expr
+        return self._curvature_series(self.segments[0][2] * s, s, smoothramp, smoothramp_integral)
 
     def gradient_expr(self, s: ca.SX) -> ca.SX:
         """Smoothed gradient (rise over run) at chainage ``s``."""

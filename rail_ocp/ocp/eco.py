@@ -630,11 +630,15 @@ def solve_minimum_time(model: TrainModel, settings: EcoSettings) -> MinimumTime:
     """The minimum-time optimum as :func:`solve_eco` solves it before an eco run with a
     time reserve: from the quasi-static flat-out run, on its grid, without refinement."""
     flat = flat_out_run(model, settings.limit_width_m)
-    t_guess = float(flat.time_s[-1])
-    tr, res = _solve(
-        minimum_time_problem(model, settings, t_guess), quasi_static(model, flat), t_guess, settings
-    )
+    tr, res = _minimum_time(model, settings, quasi_static(model, flat))
     return MinimumTime.of(model, tr, res)
+
+
+def _minimum_time(model: TrainModel, settings: EcoSettings, warm: Solution) -> tuple[Any, NlpResult]:
+    """The minimum-time NLP on the grid of ``warm`` (the quasi-static flat-out run), solved
+    from it: its transcription and optimum."""
+    t_guess = float(warm.time_s[-1])
+    return _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
 
 
 def graded_lengths(
@@ -1340,7 +1344,7 @@ def solve_eco(
     if minimum_time or time_reserve is not None:
         t_guess = float(flat.time_s[-1])
         if minimum is None:
-            tr, res = _solve(minimum_time_problem(model, settings, t_guess), warm, t_guess, settings)
+            tr, res = _minimum_time(model, settings, warm)
             minimum = MinimumTime.of(model, tr, res)
         build_s, solve_s = minimum.build_time_s, minimum.solve_time_s
         summary["minimum_time_s"] = minimum.minimum_time_s

@@ -282,7 +282,8 @@ def _guided_yaw(model: TrainModel) -> _GuidedYaw | None:
     sl = model.slices()
     psi_rows = [sl["psi"].start + j for j in guided]
     r_rows = [sl["r"].start + j for j in guided]
-    keep = np.array([i for i in range(model.nx) if i not in set(psi_rows) | set(r_rows)])
+    closed = sorted(psi_rows + r_rows)  # the rows that follow in closed form
+    keep = np.setdiff1d(np.arange(model.nx), closed)
     y = ca.SX.sym("y", keep.size)
     x = ca.SX(model.nx, 1)
     for k, i in enumerate(keep):
@@ -303,17 +304,16 @@ def _guided_yaw(model: TrainModel) -> _GuidedYaw | None:
     rhs = model.ode_with_brake(x, u, brake, p)[keep.tolist()]
     ode = ca.Function("ode_guided_yaw", [y, u, brake, p], [rhs], names, ["ydot"])
     full = ca.Function("state_guided_yaw", [y, u, brake, p], [x], names, ["x"])
-    yaw_rows = [i for i in range(model.nx) if i not in set(keep.tolist())]
     # what a run evaluates at every sample it keeps: the closed-form rows alone, with
     # their common subexpressions (the bodies' chainages) shared, 0.7x the whole state
-    rows = ca.Function("guided_yaw_rows", [y, u, brake, p], [ca.cse(x[yaw_rows])], names, ["yaw_rows"])
+    rows = ca.Function("guided_yaw_rows", [y, u, brake, p], [ca.cse(x[closed])], names, ["yaw_rows"])
     # the check point of TrainModel.ode_for_cvodes_compiled, away from rest
     y_check = x0[keep] + 0.01
     u_check = 0.5 * (model.train.voltage_min_V + model.train.voltage_max_V)
     check = [y_check, np.array(u_check), np.array(0.1 * model.train.brake_max_force_N), model.p0]
     return _GuidedYaw(
         keep=keep,
-        rows=np.array(yaw_rows),
+        rows=np.array(closed),
         ode=ode,
         full=full,
         yaw_rows=rows,
@@ -357,10 +357,9 @@ class _Loop:
         filled in chunk by chunk; nothing the run checks on the way reads them."""
         if self.guided_yaw is None:
             return _integrate(integ, x, p)
-        keep = self.guided_yaw.keep
-        y = _integrate(integ, x[keep], p)
+        y = _integrate(integ, self.guided_yaw.integrated(x), p)
         out = np.zeros((x.size, y.shape[1]))
-        out[keep] = y
+        out[self.guided_yaw.keep] = y
         return out
 
     def complete(self, x: np.ndarray) -> np.ndarray:
@@ -431,12 +430,11 @@ def _build_loop(
         sym = ca.SX if ode_fn is guided[0].ode else ca.MX
         x_s, t_s, p_s = sym.sym("x", guided[0].keep.size), sym.sym("t"), sym.sym("p", pall.numel())
         # the law as a function of the integrated rows: one SX call in the DAE's graph
-        rows = [int(i) for i in guided[0].keep]
-        y = ca.SX.sym("y", len(rows))
+        y = ca.SX.sym("y", guided[0].keep.size)
         x_law = ca.SX(model.nx, 1)
-        for k, i in enumerate(rows):
-            x_law[i] = y[k]
-        yaw_rows = ca.vertcat(*[model.x[i] for i in range(model.nx) if i not in set(rows)])
+        for k, i in enumerate(guided[0].keep):
+            x_law[int(i)] = y[k]
+        yaw_rows = ca.vertcat(*[model.x[int(i)] for i in guided[0].rows])
         if ca.depends_on(ca.vertcat(voltage, brake), yaw_rows):  # else they can stay zero
             x_law = guided[0].full(y, 0, 0, ca.DM.zeros(model.p.numel()))
         law_y = ca.substitute([voltage, brake], [model.x, t], [ca.densify(x_law), t + t0])
@@ -679,7 +677,7 @@ def _guided_yaw_functions(
     """:func:`_guided_yaw` of the model (built once per model), with its right-hand side
     and closed-form rows (:attr:`_GuidedYaw.yaw_rows`) compiled or interpreted as
     :func:`_compiled_or_not` decides."""
-    guided = per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model))
+    guided = _model_guided_yaw(model)
     if guided is None:
         return None
     ode = _compiled_or_not(guided.compiled, guided.ode, settings)
@@ -742,10 +740,15 @@ def _in_pieces(
     return np.hstack(blocks)[:, :n_chunk]
 
 
+def _model_guided_yaw(model: TrainModel) -> _GuidedYaw | None:
+    """:func:`_guided_yaw` of ``model``, built once per model."""
+    return per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model))
+
+
 def closed_form_yaw(model: TrainModel) -> bool:
     """Whether the forward and feedback runs of this model have the guided bodies' yaw in
     closed form (:class:`_GuidedYaw`): on G-scale routes with curves."""
-    return per_model_cache(model, ("guided_yaw",), lambda: _guided_yaw(model)) is not None
+    return _model_guided_yaw(model) is not None
 
 
 def simulate_forward(

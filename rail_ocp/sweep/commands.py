@@ -16,12 +16,13 @@ refuses to sweep them for a command that uses them.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -465,13 +466,13 @@ def _eco(model: TrainModel, p: np.ndarray, s: Settings) -> tuple[dict[str, Any],
     ``minimum_time`` the minimum running time alone; ``interval`` is ``--interval``. With
     ``time_reserve``, ``_minimum`` (a :class:`~rail_ocp.ocp.eco.MinimumTime`, see
     :func:`execute_minimum_time`) is the minimum-time optimum to start from."""
-    from rail_ocp.ocp.eco import EcoSettings, solve_eco
+    from rail_ocp.ocp.eco import solve_eco
 
     starting_check(model)
     reserve = s.get("time_reserve")
     result = solve_eco(
         model,
-        EcoSettings(**({"interval_m": s["interval"]} if "interval" in s else {})),
+        _eco_settings(s),
         trip_time_s=s.get("trip_time"),
         time_reserve=None if reserve is None else reserve / 100.0,
         minimum_time=bool(s.get("minimum_time", False)),
@@ -590,6 +591,26 @@ class _Collect(logging.Handler):
         self.messages.append(record.getMessage())
 
 
+@contextlib.contextmanager
+def _collecting() -> Iterator[_Collect]:
+    """The warnings ``rail_ocp`` logs within the block, for a run's ``warnings``."""
+    collect = _Collect()
+    logger = logging.getLogger("rail_ocp")
+    logger.addHandler(collect)
+    try:
+        yield collect
+    finally:
+        logger.removeHandler(collect)
+
+
+def _eco_settings(s: Settings) -> Any:
+    """The :class:`~rail_ocp.ocp.eco.EcoSettings` of an ``eco`` scenario (or of its
+    minimum-time group, :func:`minimum_time_group`): ``interval`` is ``--interval``."""
+    from rail_ocp.ocp.eco import EcoSettings
+
+    return EcoSettings(**({"interval_m": s["interval"]} if "interval" in s else {}))
+
+
 def _worker_name() -> str:
     try:
         from distributed import get_worker
@@ -626,22 +647,17 @@ def execute_minimum_time(group: Settings) -> dict[str, Any]:
         ``None`` where it failed), ``warnings`` (the solve's logged warnings, a list),
         ``run_s``, ``worker``.
     """
-    from rail_ocp.ocp.eco import EcoSettings, solve_minimum_time
+    from rail_ocp.ocp.eco import solve_minimum_time
 
-    collect = _Collect()
-    logger = logging.getLogger("rail_ocp")
-    logger.addHandler(collect)
     out: dict[str, Any] = {"status": "ok", "error": None, "minimum": None, "worker": _worker_name()}
     t0 = time.perf_counter()
-    try:
-        model, _ = model_for(group, COMMANDS["eco"])
-        starting_check(model)
-        settings = EcoSettings(**({"interval_m": group["interval"]} if "interval" in group else {}))
-        out["minimum"] = solve_minimum_time(model, settings)
-    except Exception as exc:  # the group's failure is each of its scenarios' failure
-        out["status"], out["error"] = "failed", _one_line(exc)
-    finally:
-        logger.removeHandler(collect)
+    with _collecting() as collect:
+        try:
+            model, _ = model_for(group, COMMANDS["eco"])
+            starting_check(model)
+            out["minimum"] = solve_minimum_time(model, _eco_settings(group))
+        except Exception as exc:  # the group's failure is each of its scenarios' failure
+            out["status"], out["error"] = "failed", _one_line(exc)
     out["run_s"] = time.perf_counter() - t0
     out["warnings"] = collect.messages
     return out
@@ -668,9 +684,6 @@ def execute(
     from rail_ocp.reports.eco_table import machine_line
 
     cmd = COMMANDS[command]
-    collect = _Collect()
-    logger = logging.getLogger("rail_ocp")
-    logger.addHandler(collect)
     out: dict[str, Any] = {
         "status": "ok",
         "error": None,
@@ -685,23 +698,24 @@ def execute(
         return out
     extra = {} if minimum is None else {"_minimum": minimum["minimum"]}
     t0 = time.perf_counter()
-    try:
-        model, cached = model_for(settings, cmd)
-        out["model_cached"] = cached
-        t1 = time.perf_counter()
-        out["model_s"] = t1 - t0
-        changes = {k: float(v) for k, v in settings.items() if is_parameter(k)}
-        if changes and not cmd.accepts_parameters:
-            raise SettingsError(f"the {command} command takes no model parameters, got {', '.join(changes)}")
-        p = parameter_vector(model, changes)
-        summ, tables = cmd.run(model, p, settings | {"_save": save} | extra)
-        out["summary"], out["tables"] = summ, tables
-    except Exception as exc:  # a scenario's failure is recorded, the sweep goes on
-        out["status"], out["error"] = "failed", _one_line(exc)
-        out.setdefault("model_s", time.perf_counter() - t0)
-        t1 = t0 + out["model_s"]
-    finally:
-        logger.removeHandler(collect)
+    with _collecting() as collect:
+        try:
+            model, cached = model_for(settings, cmd)
+            out["model_cached"] = cached
+            t1 = time.perf_counter()
+            out["model_s"] = t1 - t0
+            changes = {k: float(v) for k, v in settings.items() if is_parameter(k)}
+            if changes and not cmd.accepts_parameters:
+                raise SettingsError(
+                    f"the {command} command takes no model parameters, got {', '.join(changes)}"
+                )
+            p = parameter_vector(model, changes)
+            summ, tables = cmd.run(model, p, settings | {"_save": save} | extra)
+            out["summary"], out["tables"] = summ, tables
+        except Exception as exc:  # a scenario's failure is recorded, the sweep goes on
+            out["status"], out["error"] = "failed", _one_line(exc)
+            out.setdefault("model_s", time.perf_counter() - t0)
+            t1 = t0 + out["model_s"]
     out["run_s"] = time.perf_counter() - t1
     shared = [] if minimum is None else minimum["warnings"]
     out["warnings"] = "; ".join(shared + collect.messages) or None
