@@ -777,10 +777,10 @@ def _eco_settings(interval: float | None, max_coupler_force: float | None = None
     """The eco runs' settings from ``--interval`` and ``--max-coupler-force`` (``None``: the
     defaults), for ``eco`` and ``eco --pareto`` alike (``eco-table`` builds the same from its
     ``--interval``, in :func:`rail_ocp.sweep.eco_table.reference_study`)."""
-    from rail_ocp.ocp.eco import EcoSettings
+    from rail_ocp.ocp.eco import settings_with_interval
 
-    given = {"interval_m": interval, "max_coupler_force_N": max_coupler_force}
-    return EcoSettings(**{k: v for k, v in given.items() if v is not None})
+    limit = {} if max_coupler_force is None else {"max_coupler_force_N": max_coupler_force}
+    return settings_with_interval(interval, **limit)
 
 
 JourneyOpt = Annotated[

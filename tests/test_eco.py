@@ -313,7 +313,8 @@ def test_doubling_the_intervals_changes_the_energy_by_less_than_0_05_percent(lev
     assert optimum.summary["nlp_intervals"] >= 60
     finer = eco.solve_eco(
         level_line,
-        eco.EcoSettings(interval_m=0.5 * LINE_M / SETTINGS.min_intervals),
+        # the first grid too (EcoSettings.refine_from_m), before the refinement by the defect
+        eco.EcoSettings(interval_m=0.5 * LINE_M / SETTINGS.min_intervals, refine_from_m=None),
         trip_time_s=1.2 * minimum.summary["minimum_time_s"],
     )
     # the planned grids (before the refinement by the defect) double, the ends graded alike
@@ -365,3 +366,11 @@ def test_a_trip_time_below_the_minimum_ends_in_one_line(tmp_path):
 
 # Every TTOBench track with every TTOBench train, round trip within 0.1 %: the slow test of
 # tests/test_eco_tracks.py (the command itself on a short track above).
+
+
+def test_an_interval_asked_for_is_the_first_grid_too():
+    # --interval (the CLI, a sweep's "interval", eco-table) fixes the grid solved on first
+    asked = eco.settings_with_interval(400.0)
+    assert (asked.interval_m, asked.refine_from_m) == (400.0, None)
+    assert eco.settings_with_interval(None) == eco.EcoSettings()
+    assert eco.settings_with_interval(None).refine_from_m is not None

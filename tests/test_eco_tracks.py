@@ -43,8 +43,10 @@ def _assert_round_trip(result: eco.EcoResult) -> None:
     # that leaves the stop out: at most one of the finest intervals (the end refinement's)
     # before it; a fixed 10 m failed on the 48.5 km lines, whose cut alone is 5.9 m
     settings = eco.EcoSettings()
-    finest_m = settings.interval_m / 2**settings.end_refinement
     length_m = result.frame["position_m"].iloc[-1] - result.frame["position_m"].iloc[0]
+    # the eco run's first grid, from which the refinement by the defect halves intervals
+    first_m = min(settings.refine_from_m or settings.interval_m, length_m / settings.min_intervals)
+    finest_m = first_m / 2**settings.end_refinement
     cut_m = eco.ROUNDTRIP_SHORT_M + eco.ROUNDTRIP_SHORT_FRACTION * length_m
     assert rt["compared_up_to_m"] <= cut_m + finest_m, (rt["compared_up_to_m"], cut_m, finest_m)
 
@@ -89,3 +91,16 @@ def test_the_grid_has_a_node_at_every_gradient_change_away_from_the_stops():
 @pytest.mark.parametrize("track", known_ttobench())
 def test_every_ttobench_track_and_train_round_trips_to_0_1_percent(track, train):
     _assert_round_trip(eco.solve_eco(_model(track, train), eco.EcoSettings(), time_reserve=0.1))
+
+
+def test_the_eco_run_from_a_coarse_first_grid_gives_the_fine_grids_energy():
+    """The benchmark of issue #17 (48.5 km, 1541 s): from the coarse first grid
+    (``EcoSettings.refine_from_m``) and from the 200 m one, each refined by its defects."""
+    model = _model("00_var_speed_limit_100", "NL_Intercity_VIRM6")
+    coarse = eco.solve_eco(model, eco.EcoSettings(), trip_time_s=1541.0)
+    fine = eco.solve_eco(model, eco.EcoSettings(refine_from_m=None), trip_time_s=1541.0)
+    first = [run.summary["refinement"][0]["intervals"] for run in (coarse, fine)]
+    assert first[0] < 0.5 * first[1], first  # the coarse grid was the one solved first
+    # without the refinement the coarse grid's energy is 2.4e-4 above; measured 1.3e-5 apart
+    assert coarse.summary["energy_kWh"] == pytest.approx(fine.summary["energy_kWh"], rel=5e-5)
+    _assert_round_trip(coarse)

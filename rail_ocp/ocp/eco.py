@@ -111,6 +111,18 @@ class EcoSettings:
         most the run's length over ``min_intervals``.
     min_intervals
         The fewest intervals of a run (before the end refinement).
+    refine_from_m
+        In distance mode, for a train of one body whose energy-optimal run is refined by
+        its defects (``refinement_rounds`` > 0): the nominal interval of the first solve in
+        place of ``interval_m`` (at most the run's length over ``min_intervals``), since the
+        refinement halves every interval whose own error is above ``defect_tolerance``
+        wherever the first grid put it. VIRM6 on ``00_var_speed_limit_100`` at 1541 s, one
+        process: from 200 m 263 intervals refined to 291 in 33 + 11 + 10 + 9 iterations,
+        373.99125 kWh, 3.0 s of ``solve_eco``; from 1000 m (808 m there) 77 refined to 128
+        in 26 + 15 + 13 + 7, 373.99617 kWh, 1.1-1.8 s; from 100 m at a tolerance of 5e-6,
+        576 intervals, 373.99650 kWh. Every round trip within 2e-5 (``docs/performance.md``,
+        "The eco run from a coarse grid"). ``None``: ``interval_m``. The minimum-time NLP
+        behind a time reserve, which is not refined, keeps ``interval_m``.
     interval_s
         In time mode, the nominal duration of an interval.
     degree
@@ -183,6 +195,7 @@ class EcoSettings:
     independent: Literal["distance", "time"] = "distance"
     interval_m: PositiveFloat = 200.0
     min_intervals: PositiveInt = 60
+    refine_from_m: PositiveFloat | None = 1000.0
     interval_s: PositiveFloat = 0.5
     degree: PositiveInt = 3
     rest_speed_mps: PositiveFloat = 5.0
@@ -206,6 +219,14 @@ class EcoSettings:
             options={"mumps_mem_percent": MUMPS_MEM_PERCENT},
         )
     )
+
+
+def settings_with_interval(interval_m: float | None, **given: Any) -> EcoSettings:
+    """The eco settings of a run whose user gave ``--interval`` (``None``: the defaults):
+    the interval sets the first grid too (:attr:`EcoSettings.refine_from_m` ``None``), so
+    that a grid asked for is the grid solved on. ``given``: further fields."""
+    grid = {} if interval_m is None else {"interval_m": float(interval_m), "refine_from_m": None}
+    return EcoSettings(**grid, **given)
 
 
 def speed_limit_expr(
@@ -1294,6 +1315,14 @@ def _refine(
     return tr, res, rounds, (nlp, weights_s, net_W)
 
 
+def _refined(model: TrainModel, settings: EcoSettings) -> bool:
+    """Whether the optimum of ``model`` is refined by its defects (:func:`_refine`, which for
+    a train of one body in distance mode also records them): with refinement rounds."""
+    return (
+        settings.independent == "distance" and len(model.train.bodies) == 1 and settings.refinement_rounds > 0
+    )
+
+
 def solve_eco(
     model: TrainModel,
     settings: EcoSettings,
@@ -1369,6 +1398,8 @@ def solve_eco(
         first = settings
         if ocp.in_distance:
             first = replace(settings, ipopt=replace(settings.ipopt, mu_init=settings.eco_mu_init))
+            if _refined(model, settings) and settings.refine_from_m is not None:
+                first = replace(first, interval_m=settings.refine_from_m)
         tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, first, passing)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s

@@ -606,9 +606,9 @@ def _collecting() -> Iterator[_Collect]:
 def _eco_settings(s: Settings) -> Any:
     """The :class:`~rail_ocp.ocp.eco.EcoSettings` of an ``eco`` scenario (or of its
     minimum-time group, :func:`minimum_time_group`): ``interval`` is ``--interval``."""
-    from rail_ocp.ocp.eco import EcoSettings
+    from rail_ocp.ocp.eco import settings_with_interval
 
-    return EcoSettings(**({"interval_m": s["interval"]} if "interval" in s else {}))
+    return settings_with_interval(s.get("interval"))
 
 
 def _worker_name() -> str:

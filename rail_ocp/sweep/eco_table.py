@@ -26,7 +26,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rail_ocp.ocp.eco import EcoSettings
+from rail_ocp.ocp.eco import settings_with_interval
 from rail_ocp.reports.eco_table import (
     Pair,
     ReferenceTable,
@@ -160,7 +160,7 @@ def reference_study(
     tracks = tuple(tracks or ttobench_tracks())
     trains = tuple(trains or default_trains())
     reserves = tuple(float(r) for r in reserves_percent)
-    settings = EcoSettings(**({} if interval_m is None else {"interval_m": float(interval_m)}))
+    settings = settings_with_interval(interval_m)
     pairs = check_pairs(tracks, trains)
     folders = {name: None if work is None else Path(work) / name for name in SWEEPS}
     started = datetime.now(UTC).isoformat(timespec="seconds")
