@@ -249,10 +249,10 @@ class TrainFile(_Table):
     """A train TOML file (see ``scenarios/trains/*.toml``)."""
 
     train: TrainHead
-    controller: Controller = Controller()
-    brakes: Brakes = Brakes()
-    resistance: Resistance = Resistance()
-    coupler: Coupler = Coupler()
+    controller: Controller = Field(default_factory=Controller)
+    brakes: Brakes = Field(default_factory=Brakes)
+    resistance: Resistance = Field(default_factory=Resistance)
+    coupler: Coupler = Field(default_factory=Coupler)
     adhesion: AdhesionTable | None = None
     loads: dict[Text, Text] = {}  # read by rail_ocp.scenario.consist.load_consist
     traction_limits: TractionLimits | None = None
@@ -302,8 +302,8 @@ class RouteFile(_Table):
     route: RouteHead
     sections: Annotated[list[Section], Field(min_length=1, max_length=100_000)]
     speed_limits: Annotated[list[SpeedLimit], Field(min_length=1, max_length=100_000)]
-    start: Start = Start()
-    finish: Finish = Finish()
+    start: Start = Field(default_factory=Start)
+    finish: Finish = Field(default_factory=Finish)
 
 
 # --------------------------------------------------------------------------- TTOBench JSON
@@ -364,17 +364,17 @@ TrackRadius = Annotated[
 
 
 class SpeedLimits(_Table):
-    units: SpeedUnits = SpeedUnits()
+    units: SpeedUnits = Field(default_factory=SpeedUnits)
     values: Rows2
 
 
 class Gradients(_Table):
-    units: SlopeUnits = SlopeUnits()
+    units: SlopeUnits = Field(default_factory=SlopeUnits)
     values: Rows2
 
 
 class Curvatures(_Table):
-    units: RadiusUnits = RadiusUnits()
+    units: RadiusUnits = Field(default_factory=RadiusUnits)
     values: Annotated[
         list[Annotated[tuple[TrackValue, TrackRadius, TrackRadius], BeforeValidator(_as_tuple)]],
         Field(min_length=1, max_length=1_000_000),

@@ -213,7 +213,7 @@ class TunnelRowUnits(_Table):
 
 
 class Tunnels(_Table):
-    units: TunnelRowUnits = TunnelRowUnits()
+    units: TunnelRowUnits = Field(default_factory=TunnelRowUnits)
     values: Annotated[
         list[
             Annotated[
