@@ -15,6 +15,16 @@ The pipeline, one sub-package per stage, each importing only those before it::
 See README.md for the command line.
 """
 
+import os
+
+# One BLAS thread unless the user chose otherwise, set before CasADi loads its OpenBLAS
+# (with Ipopt's MUMPS, at the first NLP) and, if rail_ocp comes first, NumPy's. On 2 cores
+# the second thread spins instead of sharing the factorisations: the class 232 with 40
+# wagons on 4 km of CH_StGallen_Wil took 72.5 s of wall and 137 s of CPU time with the
+# default threads, 64.8 s and 64.8 s with one (docs/performance.md, "BLAS threads"); a
+# Dask worker per core had two more threads each.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from rail_ocp.model.solution import Solution
 from rail_ocp.model.train_model import ModelOptions, TrainModel
 from rail_ocp.reference.profiles import ReferenceSettings
