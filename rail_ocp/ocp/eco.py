@@ -94,7 +94,8 @@ class EcoSettings:
     100 m to 50 m intervals and by 0.025 % from 50 m to 25 m; without the halvings
     (``end_refinement=0``) by 0.39 % from 50 m to 25 m: starting from and stopping at rest,
     the speed bends over ``v_eps^2 / (2 a)``, a few metres, far below an interval. 200 m,
-    at most 1/60 of the run, keeps a long line fast (``bench/bench_eco.py``).
+    at most 1/60 of the run, keeps a long line fast (``bench/bench_eco.py``); a train of
+    one body starts its refined eco run coarser still (``refine_from_m``).
     ``v_eps`` = 5 m/s: with the halvings 2, 5 and 10 m/s give energies within 0.06 %;
     without them 1 m/s left the minimum time 1.7 % above the flat-out run, 5 m/s 0.27 %.
     Degree 2 solved the 48.5 km line 2.8 times faster but its energy on the level line
