@@ -21,8 +21,8 @@ import os
 # (with Ipopt's MUMPS, at the first NLP) and, if rail_ocp comes first, NumPy's. On 2 cores
 # the second thread spins instead of sharing the factorisations: the class 232 with 40
 # wagons on 4 km of CH_StGallen_Wil took 72.5 s of wall and 137 s of CPU time with the
-# default threads, 64.8 s and 64.8 s with one (docs/performance.md, "BLAS threads"); a
-# Dask worker per core had two more threads each.
+# default threads, 64.8 s and 64.8 s with one; a Dask worker per core had two more threads
+# each (docs/performance.md, "The eco run from a coarse grid, one BLAS thread").
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from rail_ocp.model.solution import Solution

@@ -123,7 +123,7 @@ class EcoSettings:
         in 26 + 15 + 13 + 7, 373.99617 kWh, 1.1-1.8 s; from 100 m at a tolerance of 5e-6,
         576 intervals, 373.99650 kWh. Every round trip within 2e-5 (``docs/performance.md``,
         "The eco run from a coarse grid"). ``None``: ``interval_m``. The minimum-time NLP
-        behind a time reserve, which is not refined, keeps ``interval_m``.
+        (behind a time reserve, where it is not refined, or on its own) keeps ``interval_m``.
     interval_s
         In time mode, the nominal duration of an interval.
     degree
