@@ -117,8 +117,11 @@ class EcoSettings:
         its defects (``refinement_rounds`` > 0): the nominal interval of the first solve in
         place of ``interval_m`` (at most the run's length over ``min_intervals``), since the
         refinement halves every interval whose own error is above ``defect_tolerance``
-        wherever the first grid put it. VIRM6 on ``00_var_speed_limit_100`` at 1541 s, one
-        process: from 200 m 263 intervals refined to 291 in 33 + 11 + 10 + 9 iterations,
+        wherever the first grid put it; only where that grid has at most
+        :data:`COARSE_GRID_SHARE` of the intervals planned at ``interval_m`` (a long plain
+        line, not one whose track changes pin most nodes). VIRM6 on
+        ``00_var_speed_limit_100`` at 1541 s, one process: from 200 m 263 intervals
+        refined to 291 in 33 + 11 + 10 + 9 iterations,
         373.99125 kWh, 3.0 s of ``solve_eco``; from 1000 m (808 m there) 77 refined to 128
         in 26 + 15 + 13 + 7, 373.99617 kWh, 1.1-1.8 s; from 100 m at a tolerance of 5e-6,
         576 intervals, 373.99650 kWh. Every round trip within 2e-5 (``docs/performance.md``,
@@ -784,6 +787,17 @@ def _pin_passing(
     return ocp
 
 
+COARSE_GRID_SHARE = 0.5
+"""The coarse first grid (:attr:`EcoSettings.refine_from_m`) is used where it plans at most
+this share of the intervals that ``interval_m`` plans: on long plain lines, where the
+uniform intervals make the grid. Where the nodes pinned at track changes make it, the
+coarse grid keeps most of them, and the refinement adds back what it dropped in more
+iterations (seven TTOBench pairs at a 10 % reserve, CPU from 1000 m against 200 m: the
+48.5 km `00_reference` and `00_var_gradient_minusplus_6`, 77-78 against 262-264 intervals
+planned, 0.45 and 0.38 times; `CH_Fribourg_Bern`, `CN_Songjiazhuang_Yizhuang`,
+`SE_Vasteras_Kolback`, `00_var_speed_limit_wind` and `CH_StGallen_Wil`, 0.62-0.76 times
+the intervals, 1.31, 1.15, 1.23, 0.89 and 1.04 times; `docs/performance.md`, "The eco run
+from a coarse grid")."""
 WARM_IPOPT: dict[str, Any] = {"mu_init": 1e-9, "warm_start_init_point": True}
 """Ipopt's settings for a refinement round, started from the previous round's optimum
 (:meth:`~rail_ocp.ocp.transcription.Transcription.start_from`), with
@@ -828,13 +842,15 @@ def _solve(
     passing: Sequence[PassingPoint] = (),
     grid: tuple[np.ndarray, list[int], list[float]] | None = None,
     start: tuple[Any, NlpResult] | None = None,
+    coarse_m: float | None = None,
 ) -> tuple[Any, NlpResult]:
     """Transcribe ``ocp`` on its grid and solve it from ``warm``. In distance mode
     ``grid`` (the intervals' lengths, the pinned nodes and their chainages, as
     :func:`_grid_at_limits` returns them) replaces the grid planned from ``warm``;
     ``start`` (a transcription on a coarser grid and its optimum) replaces ``warm`` as
     the starting point by its primal-dual point, and Ipopt starts from it
-    (:data:`WARM_IPOPT`)."""
+    (:data:`WARM_IPOPT`). ``coarse_m``: a nominal interval for the planned grid instead,
+    where that grid has at most :data:`COARSE_GRID_SHARE` of the intervals."""
     ocp.scale_states_like(warm)
     ipopt = _ipopt_settings(ocp.model, settings, warm=start is not None)
     if ocp.in_distance:
@@ -845,6 +861,11 @@ def _solve(
         if grid is None:
             passing_m = [p.position_m for p in passing]
             grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement, passing_m)
+            if coarse_m is not None:
+                coarse_m = min(coarse_m, length_m / settings.min_intervals)
+                coarse = _grid_at_limits(ocp, front, sigma, coarse_m, settings.end_refinement, passing_m)
+                if len(coarse[0]) <= COARSE_GRID_SHARE * len(grid[0]):
+                    grid = coarse
         lengths, nodes, chainages = grid
         tr_grid = grid
         # the timing points' nodes carry their windows
@@ -1399,9 +1420,8 @@ def solve_eco(
         first = settings
         if ocp.in_distance:
             first = replace(settings, ipopt=replace(settings.ipopt, mu_init=settings.eco_mu_init))
-            if _refined(model, settings) and settings.refine_from_m is not None:
-                first = replace(first, interval_m=settings.refine_from_m)
-        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, first, passing)
+        coarse_m = settings.refine_from_m if ocp.in_distance and _refined(model, settings) else None
+        tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, first, passing, coarse_m=coarse_m)
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
 
