@@ -220,9 +220,8 @@ def main() -> None:
         rounds.append(
             {"one_worker": pair[0], "two_workers": pair[1], "ratio": pair[1]["wall_s"] / pair[0]["wall_s"]}
         )
-    r1, r2 = (lambda r: (r["one_worker"], r["two_workers"]))(
-        sorted(rounds, key=lambda r: r["ratio"])[len(rounds) // 2]
-    )
+    middle = sorted(rounds, key=lambda r: r["ratio"])[len(rounds) // 2]  # the quoted round
+    r1, r2 = middle["one_worker"], middle["two_workers"]
     two, two_client = _cluster(2)
     try:
         traffic = _traffic(two_client, args.noop)
@@ -230,7 +229,7 @@ def main() -> None:
     finally:
         two_client.close()
         two.close()
-    ratio = statistics.median(r["ratio"] for r in rounds)
+    ratio = middle["ratio"]
     per_run = r2["mean_run_s"]
     # 64 workers finishing a run each every per_run seconds: what reaches the scheduler and driver
     rate_64 = 64 / per_run

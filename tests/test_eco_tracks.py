@@ -44,9 +44,8 @@ def _assert_round_trip(result: eco.EcoResult) -> None:
     # before it; a fixed 10 m failed on the 48.5 km lines, whose cut alone is 5.9 m
     settings = eco.EcoSettings()
     length_m = result.frame["position_m"].iloc[-1] - result.frame["position_m"].iloc[0]
-    # the eco run's first grid, from which the refinement by the defect halves intervals
-    first_m = min(settings.refine_from_m or settings.interval_m, length_m / settings.min_intervals)
-    finest_m = first_m / 2**settings.end_refinement
+    # the eco run's first grid (coarse on a long plain line), before the refinement by the defect
+    finest_m = result.summary["first_interval_m"] / 2**settings.end_refinement
     cut_m = eco.ROUNDTRIP_SHORT_M + eco.ROUNDTRIP_SHORT_FRACTION * length_m
     assert rt["compared_up_to_m"] <= cut_m + finest_m, (rt["compared_up_to_m"], cut_m, finest_m)
 
@@ -98,9 +97,12 @@ def test_the_eco_run_from_a_coarse_first_grid_gives_the_fine_grids_energy():
     (``EcoSettings.refine_from_m``) and from the 200 m one, each refined by its defects."""
     model = _model("00_var_speed_limit_100", "NL_Intercity_VIRM6")
     coarse = eco.solve_eco(model, eco.EcoSettings(), trip_time_s=1541.0)
-    fine = eco.solve_eco(model, eco.EcoSettings(refine_from_m=None), trip_time_s=1541.0)
+    fine = eco.solve_eco(model, eco.settings_with_interval(200.0), trip_time_s=1541.0)  # as --interval 200
     first = [run.summary["refinement"][0]["intervals"] for run in (coarse, fine)]
     assert first[0] < 0.5 * first[1], first  # the coarse grid was the one solved first
+    # the first grid's nominal interval: the run's pseudo-distance over 60, under 1000 m
+    assert 200.0 < coarse.summary["first_interval_m"] <= 1000.0
+    assert fine.summary["first_interval_m"] == 200.0
     # without the refinement the coarse grid's energy is 2.4e-4 above; measured 1.3e-5 apart
     assert coarse.summary["energy_kWh"] == pytest.approx(fine.summary["energy_kWh"], rel=5e-5)
     _assert_round_trip(coarse)

@@ -858,14 +858,15 @@ def _solve(
         length_m = float(sigma[-1])
         interval_m = min(settings.interval_m, length_m / settings.min_intervals)
         front = np.asarray(warm.positions_m[ocp.model.train.front_index])
-        if grid is None:
+        planned = grid is None
+        if planned:
             passing_m = [p.position_m for p in passing]
             grid = _grid_at_limits(ocp, front, sigma, interval_m, settings.end_refinement, passing_m)
             if coarse_m is not None:
                 coarse_m = min(coarse_m, length_m / settings.min_intervals)
                 coarse = _grid_at_limits(ocp, front, sigma, coarse_m, settings.end_refinement, passing_m)
                 if len(coarse[0]) <= COARSE_GRID_SHARE * len(grid[0]):
-                    grid = coarse
+                    grid, interval_m = coarse, coarse_m
         lengths, nodes, chainages = grid
         tr_grid = grid
         # the timing points' nodes carry their windows
@@ -881,6 +882,7 @@ def _solve(
             ocp, n, length_m / n, settings.degree, ipopt, settings.controls, interval_lengths=lengths
         )
         tr.grid = tr_grid
+        tr.nominal_interval_m = interval_m if planned else None  # the planned grid's, before its halvings
         if start is None:
             w0 = _guess_along(tr, warm, settings.rest_speed_mps)
         else:
@@ -1337,14 +1339,6 @@ def _refine(
     return tr, res, rounds, (nlp, weights_s, net_W)
 
 
-def _refined(model: TrainModel, settings: EcoSettings) -> bool:
-    """Whether the optimum of ``model`` is refined by its defects (:func:`_refine`, which for
-    a train of one body in distance mode also records them): with refinement rounds."""
-    return (
-        settings.independent == "distance" and len(model.train.bodies) == 1 and settings.refinement_rounds > 0
-    )
-
-
 def solve_eco(
     model: TrainModel,
     settings: EcoSettings,
@@ -1420,8 +1414,12 @@ def solve_eco(
         first = settings
         if ocp.in_distance:
             first = replace(settings, ipopt=replace(settings.ipopt, mu_init=settings.eco_mu_init))
-        coarse_m = settings.refine_from_m if ocp.in_distance and _refined(model, settings) else None
+        # a coarse first grid where the refinement by the defect follows (_refine)
+        refined = ocp.in_distance and len(model.train.bodies) == 1 and settings.refinement_rounds > 0
+        coarse_m = settings.refine_from_m if refined else None
         tr, res = _solve(ocp, _stretched(warm, trip_time_s), trip_time_s, first, passing, coarse_m=coarse_m)
+        if ocp.in_distance:
+            summary["first_interval_m"] = tr.nominal_interval_m
         build_s, solve_s = build_s + tr.build_time_s, solve_s + tr.solve_time_s
         summary["trip_time_limit_s"] = trip_time_s
 
